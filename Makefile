@@ -1,0 +1,41 @@
+# fmtools recipes. `make demo` runs the main job, `make test` the whole test suite.
+CARGO ?= cargo
+BIN := target/release
+PY := .venv/bin/python
+SHARED ?= ../shared/data
+
+.PHONY: all build venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf clean
+
+all: build
+
+build:
+	$(CARGO) build --release --workspace
+
+venv:
+	./scripts/setup_venv.sh
+
+demo: build
+	./scripts/demo.sh
+
+test: build venv test-rust test-python
+
+test-rust:
+	$(CARGO) test --release --workspace
+
+test-python:
+	$(PY) -m pytest -q tests/python
+
+bench-eigs: build venv
+	$(PY) scripts/bench_eigs.py
+
+bench-solve: build venv
+	$(PY) scripts/bench_solve.py
+
+bench-refine: build venv
+	$(PY) scripts/bench_refine.py
+
+bench-pmf: build venv
+	$(PY) scripts/bench_pmf.py
+
+clean:
+	rm -rf out

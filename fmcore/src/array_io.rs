@@ -1,0 +1,360 @@
+//! `.npy` / `.npz` reading and writing on byte buffers (so stdin/stdout work: a zip needs Seek).
+//!
+//! Reading goes through npyz and accepts any byte order, C or Fortran order, and widens
+//! f4/int dtypes to f64 (npyz itself does not convert). Writing is done here directly: an NPY
+//! v1.0 header and raw little-endian data, Fortran order for faer's column-major matrices.
+
+use crate::error::{FmError, Result};
+use faer::{Mat, MatRef};
+use std::io::{Cursor, Read, Write};
+
+/// An n-dimensional array in C (row-major) order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Array<T> {
+    pub shape: Vec<usize>,
+    pub data: Vec<T>,
+}
+
+impl<T: Copy> Array<T> {
+    pub fn new(shape: Vec<usize>, data: Vec<T>) -> Self {
+        debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+        Array { shape, data }
+    }
+    pub fn ndim(&self) -> usize {
+        self.shape.len()
+    }
+    /// Rows and columns of a 2-D array; a 1-D array of length n is (n, 1).
+    pub fn dims2(&self, what: &str) -> Result<(usize, usize)> {
+        match self.shape.as_slice() {
+            [n] => Ok((*n, 1)),
+            [r, c] => Ok((*r, *c)),
+            s => Err(FmError::input(format!("{what}: expected a 1-D or 2-D array, got shape {s:?}"))),
+        }
+    }
+    /// Require a 1-D array (or a 2-D array with one column).
+    pub fn into_vec1(self, what: &str) -> Result<Vec<T>> {
+        match self.shape.as_slice() {
+            [_] => Ok(self.data),
+            [_, 1] => Ok(self.data),
+            s => Err(FmError::input(format!("{what}: expected a 1-D array, got shape {s:?}"))),
+        }
+    }
+}
+
+impl Array<f64> {
+    /// The array as a column-major faer matrix (1-D arrays become one column).
+    pub fn to_mat(&self, what: &str) -> Result<Mat<f64>> {
+        let (r, c) = self.dims2(what)?;
+        Ok(Mat::from_fn(r, c, |i, j| self.data[i * c + j]))
+    }
+}
+
+pub fn is_npy(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"\x93NUMPY")
+}
+pub fn is_npz(bytes: &[u8]) -> bool {
+    bytes.starts_with(b"PK\x03\x04") || bytes.starts_with(b"PK\x05\x06")
+}
+
+fn c_order_from_fortran<T: Copy>(shape: &[usize], data: Vec<T>) -> Vec<T> {
+    if shape.len() < 2 {
+        return data;
+    }
+    // Fortran order: index = i0 + s0*(i1 + s1*(i2 ...)). Build the C-order vector.
+    let n = data.len();
+    let nd = shape.len();
+    let mut out = Vec::with_capacity(n);
+    let mut idx = vec![0usize; nd];
+    for _ in 0..n {
+        let mut f = 0usize;
+        for d in (0..nd).rev() {
+            f = f * shape[d] + idx[d];
+        }
+        out.push(data[f]);
+        for d in (0..nd).rev() {
+            idx[d] += 1;
+            if idx[d] < shape[d] {
+                break;
+            }
+            idx[d] = 0;
+        }
+    }
+    out
+}
+
+fn open_npy<R: Read>(r: R) -> Result<npyz::NpyFile<R>> {
+    npyz::NpyFile::new(r).map_err(|e| FmError::input(format!("not a valid .npy array ({e})")))
+}
+
+fn npy_shape<R: Read>(f: &npyz::NpyFile<R>) -> Vec<usize> {
+    f.shape().iter().map(|&s| s as usize).collect()
+}
+
+fn type_str<R: Read>(f: &npyz::NpyFile<R>) -> Result<(char, u64, String)> {
+    match f.dtype() {
+        npyz::DType::Plain(ts) => {
+            let descr = ts.to_string();
+            let c = match ts.type_char() {
+                npyz::TypeChar::Float => 'f',
+                npyz::TypeChar::Int => 'i',
+                npyz::TypeChar::Uint => 'u',
+                npyz::TypeChar::Bool => 'b',
+                _ => '?',
+            };
+            Ok((c, ts.size_field(), descr))
+        }
+        other => Err(FmError::input(format!("unsupported structured dtype {}", other.descr()))),
+    }
+}
+
+fn read_typed<R: Read, T: npyz::Deserialize>(f: npyz::NpyFile<R>) -> Result<Vec<T>> {
+    f.into_vec::<T>().map_err(|e| FmError::input(format!("truncated or unreadable .npy data ({e})")))
+}
+
+fn npyfile_f64<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<f64>> {
+    let shape = npy_shape(&f);
+    let fortran = f.order() == npyz::Order::Fortran;
+    let (c, size, descr) = type_str(&f)?;
+    let data: Vec<f64> = match (c, size) {
+        ('f', 8) => read_typed::<_, f64>(f)?,
+        ('f', 4) => read_typed::<_, f32>(f)?.into_iter().map(f64::from).collect(),
+        ('i', 8) => read_typed::<_, i64>(f)?.into_iter().map(|v| v as f64).collect(),
+        ('i', 4) => read_typed::<_, i32>(f)?.into_iter().map(f64::from).collect(),
+        ('i', 2) => read_typed::<_, i16>(f)?.into_iter().map(f64::from).collect(),
+        ('i', 1) => read_typed::<_, i8>(f)?.into_iter().map(f64::from).collect(),
+        ('u', 8) => read_typed::<_, u64>(f)?.into_iter().map(|v| v as f64).collect(),
+        ('u', 4) => read_typed::<_, u32>(f)?.into_iter().map(f64::from).collect(),
+        ('u', 2) => read_typed::<_, u16>(f)?.into_iter().map(f64::from).collect(),
+        ('u', 1) => read_typed::<_, u8>(f)?.into_iter().map(f64::from).collect(),
+        ('b', _) => read_typed::<_, bool>(f)?.into_iter().map(|b| b as u8 as f64).collect(),
+        _ => return Err(FmError::input(format!("unsupported dtype {descr} (expected a float or integer array)"))),
+    };
+    let data = if fortran { c_order_from_fortran(&shape, data) } else { data };
+    Ok(Array::new(shape, data))
+}
+
+fn npyfile_i64<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<i64>> {
+    let shape = npy_shape(&f);
+    let fortran = f.order() == npyz::Order::Fortran;
+    let (c, size, descr) = type_str(&f)?;
+    let data: Vec<i64> = match (c, size) {
+        ('i', 8) => read_typed::<_, i64>(f)?,
+        ('i', 4) => read_typed::<_, i32>(f)?.into_iter().map(i64::from).collect(),
+        ('i', 2) => read_typed::<_, i16>(f)?.into_iter().map(i64::from).collect(),
+        ('i', 1) => read_typed::<_, i8>(f)?.into_iter().map(i64::from).collect(),
+        ('u', 8) => read_typed::<_, u64>(f)?.into_iter().map(|v| v as i64).collect(),
+        ('u', 4) => read_typed::<_, u32>(f)?.into_iter().map(i64::from).collect(),
+        ('u', 2) => read_typed::<_, u16>(f)?.into_iter().map(i64::from).collect(),
+        ('u', 1) => read_typed::<_, u8>(f)?.into_iter().map(i64::from).collect(),
+        ('f', _) => {
+            // Accept float arrays holding whole numbers (e.g. saved from MATLAB); reject others.
+            let a = npyfile_f64_inner(f)?;
+            return a
+                .data
+                .iter()
+                .map(|&v| {
+                    if v.is_finite() && v.fract() == 0.0 {
+                        Ok(v as i64)
+                    } else {
+                        Err(FmError::input(format!("expected integers, found the value {v} in a {descr} array")))
+                    }
+                })
+                .collect::<Result<Vec<i64>>>()
+                .map(|d| Array::new(a.shape.clone(), d));
+        }
+        _ => return Err(FmError::input(format!("unsupported dtype {descr} (expected an integer array)"))),
+    };
+    let data = if fortran { c_order_from_fortran(&shape, data) } else { data };
+    Ok(Array::new(shape, data))
+}
+
+fn npyfile_f64_inner<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<f64>> {
+    npyfile_f64(f)
+}
+
+/// Read a `.npy` buffer as f64 (widening any integer or f4 dtype).
+pub fn read_npy_f64(bytes: &[u8]) -> Result<Array<f64>> {
+    npyfile_f64(open_npy(Cursor::new(bytes))?)
+}
+
+/// Read a `.npy` buffer as i64 (integers of any width; floats only if every value is whole).
+pub fn read_npy_i64(bytes: &[u8]) -> Result<Array<i64>> {
+    npyfile_i64(open_npy(Cursor::new(bytes))?)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Writing
+
+fn npy_header(descr: &str, fortran: bool, shape: &[usize]) -> Vec<u8> {
+    let shape_txt = match shape.len() {
+        0 => "()".to_string(),
+        1 => format!("({},)", shape[0]),
+        _ => format!("({})", shape.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(", ")),
+    };
+    let dict = format!(
+        "{{'descr': '{descr}', 'fortran_order': {}, 'shape': {shape_txt}, }}",
+        if fortran { "True" } else { "False" }
+    );
+    // magic(6) + version(2) + len(2) + dict + padding + '\n' is a multiple of 64.
+    let unpadded = 10 + dict.len() + 1;
+    let pad = (64 - unpadded % 64) % 64;
+    let hlen = dict.len() + pad + 1;
+    let mut out = Vec::with_capacity(10 + hlen);
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(hlen as u16).to_le_bytes());
+    out.extend_from_slice(dict.as_bytes());
+    out.extend(std::iter::repeat_n(b' ', pad));
+    out.push(b'\n');
+    out
+}
+
+/// `.npy` bytes of an f64 array given in C order.
+pub fn npy_f64(shape: &[usize], data: &[f64]) -> Vec<u8> {
+    assert_eq!(shape.iter().product::<usize>(), data.len());
+    let mut out = npy_header("<f8", false, shape);
+    out.reserve(data.len() * 8);
+    for v in data {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// `.npy` bytes of an i64 array given in C order.
+pub fn npy_i64(shape: &[usize], data: &[i64]) -> Vec<u8> {
+    assert_eq!(shape.iter().product::<usize>(), data.len());
+    let mut out = npy_header("<i8", false, shape);
+    out.reserve(data.len() * 8);
+    for v in data {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out
+}
+
+/// `.npy` bytes of a matrix, written in Fortran order (faer is column-major; numpy reads it as is).
+pub fn npy_mat(m: MatRef<'_, f64>) -> Vec<u8> {
+    let (r, c) = (m.nrows(), m.ncols());
+    let mut out = npy_header("<f8", true, &[r, c]);
+    out.reserve(r * c * 8);
+    for j in 0..c {
+        for i in 0..r {
+            out.extend_from_slice(&m[(i, j)].to_le_bytes());
+        }
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------------
+// NPZ
+
+/// A `.npz` archive read from memory.
+pub struct NpzIn {
+    archive: npyz::npz::NpzArchive<Cursor<Vec<u8>>>,
+}
+
+impl NpzIn {
+    pub fn from_bytes(bytes: Vec<u8>) -> Result<Self> {
+        if !is_npz(&bytes) {
+            return Err(FmError::input("not a .npz archive"));
+        }
+        let archive = npyz::npz::NpzArchive::new(Cursor::new(bytes))
+            .map_err(|e| FmError::input(format!("not a valid .npz archive ({e})")))?;
+        Ok(NpzIn { archive })
+    }
+    pub fn names(&self) -> Vec<String> {
+        self.archive.array_names().map(|s| s.to_string()).collect()
+    }
+    pub fn has(&self, name: &str) -> bool {
+        self.archive.array_names().any(|n| n == name)
+    }
+    pub fn f64(&mut self, name: &str) -> Result<Option<Array<f64>>> {
+        match self.archive.by_name(name) {
+            Ok(Some(f)) => npyfile_f64(f).map(Some).map_err(|e| e.context(format!("array '{name}'"))),
+            Ok(None) => Ok(None),
+            Err(e) => Err(FmError::input(format!("array '{name}': {e}"))),
+        }
+    }
+    pub fn i64(&mut self, name: &str) -> Result<Option<Array<i64>>> {
+        match self.archive.by_name(name) {
+            Ok(Some(f)) => npyfile_i64(f).map(Some).map_err(|e| e.context(format!("array '{name}'"))),
+            Ok(None) => Ok(None),
+            Err(e) => Err(FmError::input(format!("array '{name}': {e}"))),
+        }
+    }
+    pub fn req_f64(&mut self, name: &str) -> Result<Array<f64>> {
+        self.f64(name)?.ok_or_else(|| FmError::input(format!("missing array '{name}'")))
+    }
+    pub fn req_i64(&mut self, name: &str) -> Result<Array<i64>> {
+        self.i64(name)?.ok_or_else(|| FmError::input(format!("missing array '{name}'")))
+    }
+}
+
+/// A `.npz` archive built in memory (stored, uncompressed: what `np.savez` writes).
+#[derive(Default)]
+pub struct NpzOut {
+    entries: Vec<(String, Vec<u8>)>,
+}
+
+impl NpzOut {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Add an array given as `.npy` bytes (see [`npy_f64`], [`npy_i64`], [`npy_mat`]).
+    pub fn add(&mut self, name: &str, npy: Vec<u8>) -> &mut Self {
+        self.entries.push((name.to_string(), npy));
+        self
+    }
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        use npyz::zip;
+        let mut zw = zip::ZipWriter::new(Cursor::new(Vec::new()));
+        let opts = zip::write::FileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored)
+            .large_file(self.entries.iter().any(|(_, b)| b.len() as u64 >= u32::MAX as u64 / 2));
+        for (name, bytes) in &self.entries {
+            zw.start_file(format!("{name}.npy"), opts).map_err(|e| FmError::output(e.to_string()))?;
+            zw.write_all(bytes).map_err(|e| FmError::output(e.to_string()))?;
+        }
+        let cur = zw.finish().map_err(|e| FmError::output(e.to_string()))?;
+        Ok(cur.into_inner())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn npy_roundtrip_f64_c_and_fortran() {
+        let data: Vec<f64> = (0..6).map(|v| v as f64 * 0.5).collect();
+        let a = read_npy_f64(&npy_f64(&[2, 3], &data)).unwrap();
+        assert_eq!(a.shape, vec![2, 3]);
+        assert_eq!(a.data, data);
+        let m = a.to_mat("a").unwrap();
+        let b = read_npy_f64(&npy_mat(m.as_ref())).unwrap();
+        assert_eq!(b, a, "Fortran-order file must come back in C order");
+        assert_eq!(npy_f64(&[2, 3], &data).len() % 64, 48 % 64, "header padded to 64 bytes");
+    }
+
+    #[test]
+    fn npy_i64_rejects_fractional_floats() {
+        assert!(read_npy_i64(&npy_f64(&[2], &[1.0, 2.5])).is_err());
+        assert_eq!(read_npy_i64(&npy_f64(&[2], &[1.0, 2.0])).unwrap().data, vec![1, 2]);
+    }
+
+    #[test]
+    fn npz_roundtrip() {
+        let mut o = NpzOut::new();
+        o.add("x", npy_f64(&[3], &[1.0, 2.0, 3.0])).add("i", npy_i64(&[2], &[7, 8]));
+        let mut z = NpzIn::from_bytes(o.to_bytes().unwrap()).unwrap();
+        assert_eq!(z.req_f64("x").unwrap().data, vec![1.0, 2.0, 3.0]);
+        assert_eq!(z.req_i64("i").unwrap().data, vec![7, 8]);
+        assert!(z.f64("nope").unwrap().is_none());
+        assert!(NpzIn::from_bytes(b"hello".to_vec()).is_err());
+    }
+
+    #[test]
+    fn truncated_npy_is_an_error() {
+        let b = npy_f64(&[4], &[1.0, 2.0, 3.0, 4.0]);
+        assert!(read_npy_f64(&b[..b.len() - 5]).is_err());
+        assert!(read_npy_f64(b"garbage").is_err());
+    }
+}

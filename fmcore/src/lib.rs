@@ -1,0 +1,17 @@
+//! fmcore: functional maps between triangle meshes (Ovsjanikov et al. 2012; the SIGGRAPH 2017
+//! course "Computing and Processing Correspondences with Functional Maps").
+//!
+//! Pure functions on plain arrays; the only I/O is the explicit readers and writers
+//! ([`mesh_io`], [`array_io`], [`spectrum`]). Conventions follow pyFM: a functional map
+//! `C12` is (k2 x k1) and maps coefficients of functions on shape 1 to shape 2; a point map
+//! `p2p_21` gives, for each vertex of shape 2, a vertex of shape 1.
+
+pub mod array_io;
+pub mod error;
+pub mod formats;
+pub mod laplacian;
+pub mod mesh;
+pub mod mesh_io;
+
+pub use error::{Context, FmError, Result};
+pub use mesh::Mesh;

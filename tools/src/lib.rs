@@ -1,0 +1,224 @@
+//! Shared plumbing of the fm-* tools: reading inputs from a path or `-` (stdin), writing outputs
+//! atomically (temporary file + rename) or to stdout, one error type mapped to exit codes,
+//! thread set-up and progress on stderr. Every tool is a thin shell: parse, read, call fmcore, write.
+
+use fmcore::array_io::{npy_f64, npy_i64, npy_mat, read_npy_f64, read_npy_i64};
+use fmcore::error::{check_finite, FmError, Result};
+use fmcore::formats::Spectrum;
+use fmcore::Mesh;
+use faer::{Mat, MatRef};
+use std::io::{IsTerminal, Read, Write};
+use std::path::Path;
+
+/// Options every tool takes.
+#[derive(clap::Args, Debug, Clone)]
+pub struct CommonArgs {
+    /// Worker threads (rayon and faer). 0 = all cores.
+    #[arg(long, default_value_t = 0, global = true)]
+    pub threads: usize,
+    /// No progress or warnings on stderr.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+}
+
+impl CommonArgs {
+    /// Size the global rayon pool and faer's default parallelism.
+    pub fn init(&self) {
+        let n = if self.threads == 0 {
+            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+        } else {
+            self.threads
+        };
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+        faer::set_global_parallelism(if n > 1 { faer::Par::rayon(n) } else { faer::Par::Seq });
+    }
+}
+
+/// Run a tool's body: on error print `TOOL: MESSAGE` (one line) and exit 1 (2 for usage errors).
+pub fn run(tool: &str, body: impl FnOnce() -> Result<()>) -> ! {
+    match body() {
+        Ok(()) => std::process::exit(0),
+        Err(e) => {
+            eprintln!("{tool}: {e}");
+            std::process::exit(e.exit_code())
+        }
+    }
+}
+
+/// Print a warning (one line) unless quiet.
+pub fn warn(tool: &str, quiet: bool, msg: &str) {
+    if !quiet {
+        eprintln!("{tool}: warning: {msg}");
+    }
+}
+
+/// The name an input is reported by: the path, or `stdin` for `-`.
+pub fn display_name(path: &str) -> &str {
+    if path == "-" { "stdin" } else { path }
+}
+
+/// All bytes of a path, or of stdin for `-`.
+pub fn read_bytes(path: &str) -> Result<Vec<u8>> {
+    let mut buf = Vec::new();
+    if path == "-" {
+        std::io::stdin().lock().read_to_end(&mut buf).map_err(|e| FmError::input(format!("stdin: {e}")))?;
+        if buf.is_empty() {
+            return Err(FmError::input("stdin: no input (empty stream)"));
+        }
+    } else {
+        buf = std::fs::read(path).map_err(|e| FmError::input(format!("{path}: cannot read ({e})")))?;
+    }
+    Ok(buf)
+}
+
+/// A mesh (OFF, OBJ, PLY; from the extension, or sniffed for stdin).
+pub fn read_mesh(path: &str) -> Result<Mesh> {
+    let bytes = read_bytes(path)?;
+    fmcore::mesh_io::read_mesh(&bytes, path).map_err(|e| e.context(display_name(path)))
+}
+
+/// An fm-eigs spectrum `.npz`.
+pub fn read_spectrum(path: &str) -> Result<Spectrum> {
+    Spectrum::from_npz(read_bytes(path)?).map_err(|e| e.context(display_name(path)))
+}
+
+/// A 2-D (or 1-D, as one column) finite f64 matrix from `.npy` (or whitespace-separated text).
+pub fn read_matrix(path: &str) -> Result<Mat<f64>> {
+    let bytes = read_bytes(path)?;
+    let name = display_name(path);
+    let arr = if fmcore::array_io::is_npy(&bytes) {
+        read_npy_f64(&bytes).map_err(|e| e.context(name))?
+    } else {
+        parse_text_matrix(&bytes).map_err(|e| e.context(name))?
+    };
+    check_finite(&arr.data, "array").map_err(|e| e.context(name))?;
+    arr.to_mat("array").map_err(|e| e.context(name))
+}
+
+/// A 1-D integer vector from `.npy` or text (one or more integers per line).
+pub fn read_index_vec(path: &str) -> Result<Vec<i64>> {
+    let bytes = read_bytes(path)?;
+    let name = display_name(path);
+    if fmcore::array_io::is_npy(&bytes) {
+        let a = read_npy_i64(&bytes).map_err(|e| e.context(name))?;
+        a.into_vec1("array").map_err(|e| e.context(name))
+    } else {
+        let text = std::str::from_utf8(&bytes).map_err(|_| FmError::input(format!("{name}: neither .npy nor text")))?;
+        text.split_whitespace()
+            .enumerate()
+            .map(|(i, t)| {
+                t.parse::<i64>().map_err(|_| FmError::input(format!("{name}: entry {} ('{t}') is not an integer", i + 1)))
+            })
+            .collect()
+    }
+}
+
+fn parse_text_matrix(bytes: &[u8]) -> Result<fmcore::array_io::Array<f64>> {
+    let text = std::str::from_utf8(bytes).map_err(|_| FmError::input("neither .npy nor text"))?;
+    let mut data = Vec::new();
+    let mut cols = None;
+    let mut rows = 0;
+    for (ln, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let vals: Vec<f64> = line
+            .split(|c: char| c.is_whitespace() || c == ',')
+            .filter(|t| !t.is_empty())
+            .map(|t| t.parse::<f64>().map_err(|_| FmError::input(format!("line {}: '{t}' is not a number", ln + 1))))
+            .collect::<Result<_>>()?;
+        match cols {
+            None => cols = Some(vals.len()),
+            Some(c) if c != vals.len() => {
+                return Err(FmError::input(format!("line {}: {} values, expected {c}", ln + 1, vals.len())))
+            }
+            _ => {}
+        }
+        data.extend(vals);
+        rows += 1;
+    }
+    let c = cols.ok_or_else(|| FmError::input("empty file"))?;
+    Ok(fmcore::array_io::Array::new(vec![rows, c], data))
+}
+
+/// Write bytes to `path` atomically (temporary file in the same folder, then rename), or to
+/// stdout when `path` is None or `-`. Nothing is left behind on failure.
+pub fn write_output(path: Option<&str>, bytes: &[u8]) -> Result<()> {
+    match path {
+        None | Some("-") => {
+            let mut out = std::io::stdout().lock();
+            out.write_all(bytes).and_then(|_| out.flush()).map_err(|e| FmError::output(format!("stdout: {e}")))
+        }
+        Some(p) => write_atomic(Path::new(p), bytes),
+    }
+}
+
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let fname = path.file_name().ok_or_else(|| FmError::output(format!("{}: not a file name", path.display())))?;
+    let tmp = dir.join(format!(".{}.tmp{}", fname.to_string_lossy(), std::process::id()));
+    let res = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = res {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(FmError::output(format!("{}: cannot write ({e})", path.display())));
+    }
+    Ok(())
+}
+
+/// Write a matrix as `.npy` (Fortran order).
+pub fn write_matrix(path: Option<&str>, m: MatRef<'_, f64>) -> Result<()> {
+    write_output(path, &npy_mat(m))
+}
+
+/// Write an index vector as `.npy` int64.
+pub fn write_index_vec(path: Option<&str>, v: &[usize]) -> Result<()> {
+    let d: Vec<i64> = v.iter().map(|&x| x as i64).collect();
+    write_output(path, &npy_i64(&[d.len()], &d))
+}
+
+/// Write an f64 vector as `.npy`.
+pub fn write_vec(path: Option<&str>, v: &[f64]) -> Result<()> {
+    write_output(path, &npy_f64(&[v.len()], v))
+}
+
+/// Refuse to dump binary data on a terminal.
+pub fn check_binary_stdout(path: Option<&str>) -> Result<()> {
+    if matches!(path, None | Some("-")) && std::io::stdout().is_terminal() {
+        return Err(FmError::usage("refusing to write binary output to a terminal: use -o FILE or a pipe"));
+    }
+    Ok(())
+}
+
+/// Progress messages on stderr, shown only when stderr is a terminal (quiet in pipes and CI).
+pub struct Progress {
+    enabled: bool,
+    tool: String,
+}
+
+impl Progress {
+    pub fn new(tool: &str, quiet: bool) -> Self {
+        Progress { enabled: !quiet && std::io::stderr().is_terminal(), tool: tool.to_string() }
+    }
+    pub fn enabled(&self) -> bool {
+        self.enabled
+    }
+    /// Overwrite the current status line.
+    pub fn update(&self, msg: &str) {
+        if self.enabled {
+            eprint!("\r\x1b[2K{}: {msg}", self.tool);
+            let _ = std::io::stderr().flush();
+        }
+    }
+    pub fn done(&self) {
+        if self.enabled {
+            eprint!("\r\x1b[2K");
+            let _ = std::io::stderr().flush();
+        }
+    }
+}
