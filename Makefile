@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf clean
+.PHONY: all build venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer clean
 
 all: build
 
@@ -36,6 +36,9 @@ bench-refine: build venv
 
 bench-pmf: build venv
 	$(PY) scripts/bench_pmf.py
+
+bench-transfer: build venv
+	$(PY) scripts/bench_transfer.py
 
 clean:
 	rm -rf out

@@ -7,11 +7,23 @@
 //! `p2p_21` gives, for each vertex of shape 2, a vertex of shape 1.
 
 pub mod array_io;
+pub mod descriptors;
+pub mod assignment;
+pub mod cholesky;
+pub mod eigs;
 pub mod error;
+pub mod eval;
 pub mod formats;
+pub mod geodesic;
+pub mod knn;
 pub mod laplacian;
 pub mod mesh;
+pub mod mesh_check;
 pub mod mesh_io;
+pub mod p2p;
+pub mod refine;
+pub mod primitives;
+pub mod transfer;
 
 pub use error::{Context, FmError, Result};
 pub use mesh::Mesh;

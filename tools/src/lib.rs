@@ -10,6 +10,8 @@ use faer::{Mat, MatRef};
 use std::io::{IsTerminal, Read, Write};
 use std::path::Path;
 
+pub mod plot;
+
 /// Options every tool takes.
 #[derive(clap::Args, Debug, Clone)]
 pub struct CommonArgs {
@@ -93,6 +95,21 @@ pub fn read_matrix(path: &str) -> Result<Mat<f64>> {
     };
     check_finite(&arr.data, "array").map_err(|e| e.context(name))?;
     arr.to_mat("array").map_err(|e| e.context(name))
+}
+
+/// Like [`read_matrix`], also telling whether the input was a 1-D `.npy` array (so a tool can
+/// write its result back with the same dimensionality).
+pub fn read_matrix_1d(path: &str) -> Result<(Mat<f64>, bool)> {
+    let bytes = read_bytes(path)?;
+    let name = display_name(path);
+    let arr = if fmcore::array_io::is_npy(&bytes) {
+        read_npy_f64(&bytes).map_err(|e| e.context(name))?
+    } else {
+        parse_text_matrix(&bytes).map_err(|e| e.context(name))?
+    };
+    check_finite(&arr.data, "array").map_err(|e| e.context(name))?;
+    let one_d = arr.ndim() == 1;
+    Ok((arr.to_mat("array").map_err(|e| e.context(name))?, one_d))
 }
 
 /// A 1-D integer vector from `.npy` or text (one or more integers per line).
@@ -221,4 +238,41 @@ impl Progress {
             let _ = std::io::stderr().flush();
         }
     }
+}
+
+/// The `S1.npz S2.npz X` inputs of the map tools (fm-p2p, fm-icp, fm-zoomout): two fm-eigs
+/// spectra and a third file (a functional map or a point map). At most one of the three may be
+/// `-` (stdin), so `fm-solve ... | fm-zoomout s1.npz s2.npz - ...` works.
+pub fn read_spectra_pair(s1: &str, s2: &str, third: &str) -> Result<(Spectrum, Spectrum)> {
+    if [s1, s2, third].iter().filter(|p| **p == "-").count() > 1 {
+        return Err(FmError::usage("only one input can be read from stdin ('-')"));
+    }
+    let read = |p: &str| -> Result<Spectrum> {
+        let s = read_spectrum(p)?;
+        if s.n() == 0 || s.k() == 0 {
+            return Err(FmError::input(format!("{}: the spectrum is empty ({} vertices, {} eigenpairs)", display_name(p), s.n(), s.k())));
+        }
+        Ok(s)
+    };
+    Ok((read(s1)?, read(s2)?))
+}
+
+/// A functional map C12 (k2 x k1) that fits the spectra: k1 <= stored eigenpairs of S1 and
+/// k2 <= those of S2, else a one-line error naming `path`.
+pub fn read_fmap_for(path: &str, s1: &Spectrum, s2: &Spectrum) -> Result<Mat<f64>> {
+    let c = read_matrix(path)?;
+    fmcore::transfer::check_fmap_fits(c.as_ref(), s1.k(), s2.k()).map_err(|e| e.context(display_name(path)))?;
+    Ok(c)
+}
+
+/// Refuse two outputs on stdout, and binary data on a terminal.
+pub fn check_outputs(outs: &[Option<&str>]) -> Result<()> {
+    let on_stdout = outs.iter().filter(|o| matches!(o, None | Some("-"))).count();
+    if on_stdout > 1 {
+        return Err(FmError::usage("two outputs would go to stdout: give file names (-o, --p2p-out)"));
+    }
+    for o in outs {
+        check_binary_stdout(*o)?;
+    }
+    Ok(())
 }

@@ -1,1 +1,78 @@
-fn main(){}
+//! fm-laplace: cotangent Laplacian (stiffness W) and mass M of a triangle mesh as an `.npz`, or
+//! the mesh consistency report (`--check`) as JSON.
+
+use clap::Parser;
+use fmcore::error::Result;
+use fmcore::formats::laplacian_to_npz;
+use fmcore::laplacian::{laplacian, MassKind};
+use fmcore::mesh_check::{check_mesh, clean_mesh};
+use fmtools::{check_binary_stdout, display_name, read_mesh, run, warn, write_output, CommonArgs};
+
+const TOOL: &str = "fm-laplace";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "fm-laplace",
+    version,
+    about = "Cotangent Laplacian and mass matrix of a triangle mesh (.npz), or a mesh consistency report (--check)",
+    long_about = "Reads a triangle mesh (OFF, OBJ or PLY; `-` = stdin, format sniffed) and writes an .npz with the \
+cotangent stiffness W (scipy CSC arrays W_data, W_indices, W_indptr, W_shape; int64 indices; positive \
+semi-definite, W 1 = 0, pyFM's cotangent_weights), the mass M ((n,) for a lumped mass, or M_data/M_indices/\
+M_indptr/M_shape for --mass full), and the mesh (vertices (n,3) float64, faces (m,3) int64).\n\n\
+Before assembly, faces with a repeated vertex index and duplicate faces are removed (a warning says how many); \
+vertices are never removed or renumbered. Zero-area faces add nothing to W and M, isolated vertices get zero \
+mass (fm-eigs leaves them out of the eigenproblem); both are reported as warnings.\n\n\
+In Python: z = np.load('L.npz'); W = scipy.sparse.csc_matrix((z['W_data'], z['W_indices'], z['W_indptr']), \
+shape=z['W_shape']); M = scipy.sparse.diags(z['M'])",
+    after_help = "Examples:\n  \
+fm-laplace tr_reg_000.off -o L.npz\n  \
+fm-laplace shape.ply --mass voronoi -o L.npz\n  \
+fm-laplace tr_reg_000.off | fm-eigs - -k 50 -o spectrum.npz\n  \
+cat shape.obj | fm-laplace - > L.npz\n  \
+fm-laplace --check shape.off            (JSON report on stdout)"
+)]
+struct Args {
+    /// Input mesh: .off, .obj or .ply (case-insensitive), or `-` for stdin.
+    #[arg(value_name = "MESH")]
+    mesh: String,
+    /// Output .npz (or the --check JSON). Default: stdout (refused on a terminal for the .npz).
+    #[arg(short, long, value_name = "OUT")]
+    output: Option<String>,
+    /// Mass matrix: barycentric (lumped area/3, pyFM's dia_area_mat), voronoi (lumped mixed
+    /// Voronoi, Meyer et al. 2003) or full (consistent FEM, pyFM's fem_area_mat).
+    #[arg(long, default_value = "barycentric", value_name = "KIND")]
+    mass: String,
+    /// Print the mesh consistency report (JSON) instead of the Laplacian.
+    #[arg(long)]
+    check: bool,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn main() {
+    let args = Args::parse();
+    run(TOOL, || body(&args))
+}
+
+fn body(args: &Args) -> Result<()> {
+    args.common.init();
+    let kind: MassKind = args.mass.parse()?;
+    let out = args.output.as_deref();
+    let name = display_name(&args.mesh);
+    if args.check {
+        let mesh = read_mesh(&args.mesh)?;
+        let report = check_mesh(&mesh);
+        let mut json = serde_json::to_string_pretty(&report).expect("report serialises");
+        json.push('\n');
+        return write_output(out, json.as_bytes());
+    }
+    check_binary_stdout(out)?;
+    let mesh = read_mesh(&args.mesh)?;
+    let (mesh, warnings) = clean_mesh(&mesh);
+    for w in &warnings {
+        warn(TOOL, args.common.quiet, &format!("{name}: {w}"));
+    }
+    let lap = laplacian(&mesh, kind).map_err(|e| e.context(name))?;
+    let bytes = laplacian_to_npz(&lap, &mesh)?;
+    write_output(out, &bytes)
+}

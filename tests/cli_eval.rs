@@ -1,0 +1,172 @@
+//! End-to-end tests of fm-eval: exact maps give 0, a neighbour shift gives about one edge over
+//! sqrt(area), plots are PNGs, and bad inputs give one-line errors with a non-zero exit.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_fm-eval");
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fm-eval-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A flat (nx x ny) grid of spacing h as an OFF file.
+fn grid_off(dir: &Path, nx: usize, ny: usize, h: f64) -> PathBuf {
+    let mut s = format!("OFF\n{} {} 0\n", nx * ny, 2 * (nx - 1) * (ny - 1));
+    for j in 0..ny {
+        for i in 0..nx {
+            s += &format!("{} {} 0\n", i as f64 * h, j as f64 * h);
+        }
+    }
+    for j in 0..ny - 1 {
+        for i in 0..nx - 1 {
+            let v = j * nx + i;
+            s += &format!("3 {} {} {}\n3 {} {} {}\n", v, v + 1, v + nx + 1, v, v + nx + 1, v + nx);
+        }
+    }
+    let p = dir.join("grid.off");
+    std::fs::write(&p, s).unwrap();
+    p
+}
+
+fn write_txt(dir: &Path, name: &str, vals: &[i64]) -> PathBuf {
+    let p = dir.join(name);
+    let s: String = vals.iter().map(|v| format!("{v}\n")).collect();
+    std::fs::write(&p, s).unwrap();
+    p
+}
+
+fn run(args: &[&str]) -> (i32, String, String) {
+    let o = Command::new(BIN).args(args).output().unwrap();
+    (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+fn json_num(report: &str, key: &str) -> f64 {
+    let v: serde_json::Value = serde_json::from_str(report).unwrap();
+    v[key].as_f64().unwrap_or_else(|| panic!("no {key} in {report}"))
+}
+
+fn fails_with(args: &[&str], needle: &str) {
+    let (code, out, err) = run(args);
+    assert_ne!(code, 0, "expected failure for {args:?}, got stdout {out}");
+    assert!(err.contains(needle), "stderr of {args:?} lacks {needle:?}: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "error must be one line: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+const NX: usize = 9;
+const NY: usize = 7;
+const H: f64 = 0.1;
+
+#[test]
+fn exact_map_is_zero_in_every_format() {
+    let d = tmpdir("exact");
+    let mesh = grid_off(&d, NX, NY, H);
+    let n = (NX * NY) as i64;
+    let id: Vec<i64> = (0..n).collect();
+    let map = write_txt(&d, "p2p.txt", &id);
+    let (m, p) = (mesh.to_str().unwrap(), map.to_str().unwrap());
+    // identity
+    let (code, out, err) = run(&[m, p, "--gt", "identity"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(json_num(&out, "mean"), 0.0);
+    assert_eq!(json_num(&out, "n_pairs"), n as f64);
+    // index file (.map)
+    let gt = write_txt(&d, "gt.map", &id);
+    let (code, out, err) = run(&[m, p, "--gt", gt.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(json_num(&out, "mean"), 0.0);
+    // vts pair: 1-based, a few sparse points, repeated
+    let a = write_txt(&d, "a.vts", &[1, 5, 17, 17, 63]);
+    let (code, out, err) = run(&[m, p, "--gt", a.to_str().unwrap(), a.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(json_num(&out, "mean"), 0.0);
+    assert_eq!(json_num(&out, "n_pairs"), 5.0);
+    assert_eq!(json_num(&out, "median"), 0.0);
+}
+
+#[test]
+fn neighbour_shift_is_edge_over_sqrt_area_and_outputs_written() {
+    let d = tmpdir("shift");
+    let mesh = grid_off(&d, NX, NY, H);
+    // Each vertex -> its right neighbour (left one on the last column): error = H everywhere.
+    let shifted: Vec<i64> = (0..(NX * NY)).map(|i| if i % NX + 1 < NX { i + 1 } else { i - 1 } as i64).collect();
+    let map = write_txt(&d, "p2p.txt", &shifted);
+    let rep = d.join("r.json");
+    let pv = d.join("e.npy");
+    let png = d.join("c.png");
+    let (code, _, err) = run(&[
+        mesh.to_str().unwrap(),
+        map.to_str().unwrap(),
+        "--gt",
+        "identity",
+        "-o",
+        rep.to_str().unwrap(),
+        "--per-vertex",
+        pv.to_str().unwrap(),
+        "--plot",
+        png.to_str().unwrap(),
+        "--label",
+        "shifted",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let report = std::fs::read_to_string(&rep).unwrap();
+    let sqrt_area = (((NX - 1) as f64 * H) * ((NY - 1) as f64 * H)).sqrt();
+    let want = H / sqrt_area;
+    let mean = json_num(&report, "mean");
+    assert!((mean - want).abs() < 0.02 * want, "mean {mean} vs edge/sqrt(area) {want}");
+    assert!((json_num(&report, "sqrt_area") - sqrt_area).abs() < 1e-12);
+    assert!(std::fs::read(&pv).unwrap().starts_with(b"\x93NUMPY"));
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG\r\n\x1a\n"));
+    // Plot mode over two reports.
+    let png2 = d.join("two.png");
+    let (code, _, err) = run(&["--plot", png2.to_str().unwrap(), rep.to_str().unwrap(), rep.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(std::fs::read(&png2).unwrap().len() > 1000);
+}
+
+#[test]
+fn bad_inputs_fail_with_one_line() {
+    let d = tmpdir("bad");
+    let mesh = grid_off(&d, NX, NY, H);
+    let m = mesh.to_str().unwrap();
+    let n = (NX * NY) as i64;
+    let id: Vec<i64> = (0..n).collect();
+    let map = write_txt(&d, "p2p.txt", &id);
+    let p = map.to_str().unwrap();
+    // Ground truth of the wrong length.
+    let short = write_txt(&d, "short.txt", &id[..10]);
+    fails_with(&[m, p, "--gt", short.to_str().unwrap()], "ground truth has 10 entries but the map has 63");
+    // Out of range.
+    let mut oob = id.clone();
+    oob[4] = n;
+    let oob = write_txt(&d, "oob.txt", &oob);
+    fails_with(&[m, p, "--gt", oob.to_str().unwrap()], "ground truth entry 4 is 63, out of range");
+    // vts: unparsable, 0 (not 1-based), out of range, different lengths.
+    let good = write_txt(&d, "good.vts", &[1, 2, 3]);
+    let g = good.to_str().unwrap();
+    let junk = d.join("junk.vts");
+    std::fs::write(&junk, "1\n2\nthree\n").unwrap();
+    fails_with(&[m, p, "--gt", g, junk.to_str().unwrap()], "junk.vts: line 3: 'three' is not an integer");
+    let zero = write_txt(&d, "zero.vts", &[1, 0, 3]);
+    fails_with(&[m, p, "--gt", zero.to_str().unwrap(), g], "line 2: index 0 is not 1-based");
+    let big = write_txt(&d, "big.vts", &[1, 2, 64]);
+    fails_with(&[m, p, "--gt", big.to_str().unwrap(), g], "first .vts line 3: index 64 out of range for mesh 1 with 63 vertices");
+    let two = write_txt(&d, "two.vts", &[1, 2]);
+    fails_with(&[m, p, "--gt", g, two.to_str().unwrap()], "different lengths");
+    // Mesh that does not match the map: map values beyond mesh 1, identity with different sizes.
+    let far = write_txt(&d, "far.txt", &[0, 1, 100]);
+    fails_with(&[m, far.to_str().unwrap(), "--gt", "identity"], "map entry 2 is 100, out of range for mesh 1 with 63 vertices");
+    let few = write_txt(&d, "few.txt", &[0, 1, 2]);
+    fails_with(&[m, few.to_str().unwrap(), "--gt", "identity"], "mesh 1 has 63 vertices, the map has 3 entries");
+    // Unreadable files, usage errors.
+    fails_with(&[m, "/nonexistent/p.npy", "--gt", "identity"], "cannot read");
+    fails_with(&[m, p], "nothing to do");
+    let bad_json = d.join("r.json");
+    std::fs::write(&bad_json, "{\"mean\": 1}").unwrap();
+    fails_with(&["--plot", d.join("x.png").to_str().unwrap(), bad_json.to_str().unwrap()], "not an fm-eval report");
+    assert!(!d.join("x.png").exists());
+}

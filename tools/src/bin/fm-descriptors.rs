@@ -1,0 +1,145 @@
+//! fm-descriptors: point descriptors from a spectrum (HKS, WKS, their landmark versions, segment
+//! indicators), as pyFM 1.3.1's `FunctionalMapping.preprocess`. The maths is in
+//! fmcore::descriptors.
+
+use clap::Parser;
+use faer::Mat;
+use fmcore::descriptors::{self as ds, Kind, Params};
+use fmcore::error::FmError;
+use fmtools::{check_binary_stdout, display_name, read_index_vec, read_spectrum, run, warn, write_matrix, CommonArgs};
+
+const TOOL: &str = "fm-descriptors";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "fm-descriptors",
+    version,
+    about = "Heat / wave kernel signatures, landmark kernels and segment indicators from a spectrum (pyFM-compatible)",
+    long_about = "Per-vertex descriptors from an fm-eigs spectrum, computed as pyFM 1.3.1 \
+(FunctionalMapping.preprocess): HKS (Sun et al. 2009) with N times geometrically spaced in \
+[4 ln10/lambda_max, 4 ln10/lambda_1]; WKS (Aubry et al. 2011) with N log-energies in \
+[ln lambda_1 + 2 sigma, ln lambda_max - 2 sigma], sigma = 7 (ln lambda_max - ln lambda_1) / N; \
+with --landmarks the kernels centred at those vertices are appended (landmark-major columns). \
+Every S-th column is kept, then each column is scaled to unit M-norm (sum_i m_i d_i^2 = 1). \
+--segments appends one indicator column per non-negative label (ascending), also M-normalised.",
+    after_help = "Examples:\n  \
+fm-descriptors s1.npz --kind wks -o d1.npy\n  \
+fm-descriptors s1.npz --kind wks -n 100 --subsample-step 2 --landmarks lm1.txt -o d1.npy\n  \
+fm-descriptors s1.npz --kind none --segments seg1.txt -o d1.npy\n\n\
+Output: (n, d) float64 .npy. Defaults follow pyFM: N = 100, K = 128 eigenpairs (or all stored \
+if fewer), S = 1."
+)]
+struct Args {
+    /// Spectrum .npz from fm-eigs (evals, evecs, mass), or `-` for stdin.
+    spectrum: String,
+    /// Descriptor family: hks, wks, or none (only --segments).
+    #[arg(long, default_value = "wks", value_parser = ["hks", "wks", "none"])]
+    kind: String,
+    /// Number of times (HKS) or energies (WKS) (pyFM n_descr).
+    #[arg(short = 'n', long = "n-descr", default_value_t = 100, value_name = "N")]
+    n: usize,
+    /// Eigenpairs used (pyFM k_descr); default 128, or all stored if fewer.
+    #[arg(long, value_name = "K")]
+    k: Option<usize>,
+    /// Keep every S-th descriptor column (pyFM subsample_step).
+    #[arg(long, default_value_t = 1, value_name = "S")]
+    subsample_step: usize,
+    /// Landmark vertex indices (0-based; .npy or text): landmark kernels are appended.
+    #[arg(long, value_name = "FILE")]
+    landmarks: Option<String>,
+    /// With --landmarks, output only the landmark kernels (pyFM landmarks_only).
+    #[arg(long)]
+    landmarks_only: bool,
+    /// Per-vertex integer segment labels (.npy or text); negative = no segment.
+    #[arg(long, value_name = "FILE")]
+    segments: Option<String>,
+    /// Output (n, d) .npy; default stdout.
+    #[arg(short, long, value_name = "D.npy")]
+    output: Option<String>,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn hstack(a: Mat<f64>, b: Mat<f64>) -> Mat<f64> {
+    let ca = a.ncols();
+    Mat::from_fn(a.nrows(), ca + b.ncols(), |i, j| if j < ca { a[(i, j)] } else { b[(i, j - ca)] })
+}
+
+fn main() {
+    let args = Args::parse();
+    args.common.init();
+    run(TOOL, || {
+        check_binary_stdout(args.output.as_deref())?;
+        let spec = read_spectrum(&args.spectrum)?;
+        let sname = display_name(&args.spectrum);
+        let n = spec.n();
+        let k = match args.k {
+            Some(k) => {
+                if k > spec.k() {
+                    return Err(FmError::input(format!(
+                        "{sname}: --k {k} eigenpairs asked for but only {} are stored",
+                        spec.k()
+                    )));
+                }
+                k
+            }
+            None => {
+                if spec.k() < 128 && args.kind != "none" {
+                    warn(TOOL, args.common.quiet, &format!("{sname}: only {} eigenpairs stored, using all (pyFM default 128)", spec.k()));
+                }
+                spec.k().min(128)
+            }
+        };
+        let landmarks = match &args.landmarks {
+            Some(p) => {
+                let lname = display_name(p);
+                let v = read_index_vec(p)?;
+                if v.is_empty() {
+                    return Err(FmError::input(format!("{lname}: no landmark")));
+                }
+                let mut out = Vec::with_capacity(v.len());
+                for (i, &l) in v.iter().enumerate() {
+                    if l < 0 || l as usize >= n {
+                        return Err(FmError::input(format!(
+                            "{lname}: landmark {i} = {l} out of range (0..{n}, the vertices of {sname})"
+                        )));
+                    }
+                    out.push(l as usize);
+                }
+                Some(out)
+            }
+            None => None,
+        };
+        if args.landmarks_only && landmarks.is_none() {
+            return Err(FmError::usage("--landmarks-only needs --landmarks"));
+        }
+        let mut d = Mat::<f64>::zeros(n, 0);
+        if args.kind != "none" {
+            let kind = if args.kind == "hks" { Kind::Hks } else { Kind::Wks };
+            let params = Params {
+                n_descr: args.n,
+                k,
+                subsample_step: args.subsample_step,
+                landmarks,
+                landmarks_only: args.landmarks_only,
+            };
+            d = ds::compute(kind, &spec.evals, spec.evecs.as_ref(), &spec.mass, &params).map_err(|e| e.context(sname))?;
+        } else if landmarks.is_some() {
+            return Err(FmError::usage("--landmarks needs --kind hks or wks"));
+        }
+        if let Some(p) = &args.segments {
+            let lname = display_name(p);
+            let labels = read_index_vec(p)?;
+            if labels.len() != n {
+                return Err(FmError::input(format!("{lname}: {} labels but {sname} has {n} vertices", labels.len())));
+            }
+            let (mut s, _) = ds::segment_indicators(&labels).map_err(|e| e.context(lname))?;
+            ds::normalize_columns(&mut s, &spec.mass).map_err(|e| e.context(lname))?;
+            d = hstack(d, s);
+        }
+        if d.ncols() == 0 {
+            return Err(FmError::usage("nothing to compute: --kind none needs --segments"));
+        }
+        write_matrix(args.output.as_deref(), d.as_ref())
+    })
+}

@@ -1,0 +1,98 @@
+//! fm-p2p: convert a functional map into a point-to-point map, or back (course sections 2.5.1,
+//! 7.1-7.3; pyFM's `FM_to_p2p` and `p2p_to_FM`). The maths is in fmcore::p2p, the nearest
+//! neighbours in fmcore::knn.
+
+use clap::Parser;
+use fmcore::error::{FmError, Result};
+use fmcore::p2p;
+use fmtools::{check_outputs, display_name, read_fmap_for, read_index_vec, read_spectra_pair, run, write_index_vec, write_matrix, CommonArgs};
+
+const TOOL: &str = "fm-p2p";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "fm-p2p",
+    version,
+    about = "Functional map -> point-to-point map (nearest neighbours in the spectral embedding), or back with --to-fmap",
+    long_about = "Functional map -> point map: p2p_21[i] = argmin_j || Phi2[i, :k2] - (Phi1[:, :k1] C12^T)[j] || \
+(exact nearest neighbours, ties to the smallest index), as pyFM's FM_to_p2p. --adjoint compares \
+Phi2 C12 with Phi1 instead (pyFM use_adj=True). --bijective solves the linear assignment problem \
+instead (a permutation; needs n1 = n2; O(n^2) memory, meant for a few thousand vertices). \
+--to-fmap: point map -> functional map C12 = Phi2[:, :k2]^T M2 Phi1[p2p_21, :k1] (pyFM's p2p_to_FM with the mass).",
+    after_help = "Examples:\n  \
+fm-p2p s1.npz s2.npz C12.npy -o p2p_21.npy\n  \
+fm-solve ... | fm-p2p s1.npz s2.npz - -o p2p_21.npy\n  \
+fm-p2p s1.npz s2.npz C12.npy --bijective -o p2p_21.npy\n  \
+fm-p2p --to-fmap s1.npz s2.npz p2p_21.npy --k1 30 --k2 30 -o C12.npy\n\n\
+S1/S2 are fm-eigs spectra (.npz: evals, evecs (n, k), mass (n,)). C12 is (k2, k1) .npy or text; \
+p2p_21 is (n2,) int64 .npy (0-based; text also accepted on input): vertex i of shape 2 -> vertex p2p_21[i] of shape 1."
+)]
+struct Args {
+    /// Source spectrum (fm-eigs .npz), or `-`.
+    s1: String,
+    /// Target spectrum (fm-eigs .npz), or `-`.
+    s2: String,
+    /// C12 (k2, k1) .npy/text, or with --to-fmap the point map p2p_21 (n2,); `-` = stdin.
+    input: String,
+    /// Output: p2p_21 (n2,) int64 .npy, or with --to-fmap C12 (k2, k1) .npy; default stdout.
+    #[arg(short, long, value_name = "OUT")]
+    output: Option<String>,
+    /// Nearest neighbours with the adjoint: Phi2 C12 against Phi1 (pyFM use_adj=True).
+    #[arg(long, conflicts_with = "to_fmap")]
+    adjoint: bool,
+    /// Exact bijective map by linear assignment (needs n1 = n2).
+    #[arg(long, conflicts_with = "to_fmap")]
+    bijective: bool,
+    /// Convert a point map p2p_21 into a functional map instead.
+    #[arg(long)]
+    to_fmap: bool,
+    /// With --to-fmap: eigenvectors of shape 1 (columns of C12); default all stored.
+    #[arg(long, value_name = "K1", requires = "to_fmap")]
+    k1: Option<usize>,
+    /// With --to-fmap: eigenvectors of shape 2 (rows of C12); default all stored.
+    #[arg(long, value_name = "K2", requires = "to_fmap")]
+    k2: Option<usize>,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn main() {
+    let args = Args::parse();
+    args.common.init();
+    run(TOOL, || body(&args))
+}
+
+fn body(a: &Args) -> Result<()> {
+    let out = a.output.as_deref();
+    check_outputs(&[out])?;
+    let (s1, s2) = read_spectra_pair(&a.s1, &a.s2, &a.input)?;
+    if a.to_fmap {
+        let k1 = a.k1.unwrap_or(s1.k());
+        let k2 = a.k2.unwrap_or(s2.k());
+        if k1 == 0 || k2 == 0 {
+            return Err(FmError::usage("--k1 and --k2 must be at least 1"));
+        }
+        let phi1 = s1.basis(k1).map_err(|e| e.context(format!("{} (--k1)", display_name(&a.s1))))?;
+        let phi2 = s2.basis(k2).map_err(|e| e.context(format!("{} (--k2)", display_name(&a.s2))))?;
+        let raw = read_index_vec(&a.input)?;
+        let p = p2p::check_p2p(&raw, s1.n(), s2.n()).map_err(|e| e.context(display_name(&a.input)))?;
+        let c = p2p::p2p_to_fmap(&p, phi1, phi2, &s2.mass)?;
+        return write_matrix(out, c.as_ref());
+    }
+    let c = read_fmap_for(&a.input, &s1, &s2)?;
+    let p = if a.bijective {
+        if s1.n() != s2.n() {
+            return Err(FmError::usage(format!(
+                "--bijective needs shapes with the same number of vertices ({} has {}, {} has {})",
+                display_name(&a.s1),
+                s1.n(),
+                display_name(&a.s2),
+                s2.n()
+            )));
+        }
+        p2p::fmap_to_p2p_bijective(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), a.adjoint)?
+    } else {
+        p2p::fmap_to_p2p(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), a.adjoint)?
+    };
+    write_index_vec(out, &p)
+}

@@ -1,0 +1,449 @@
+//! fm-transfer: use a map. Transfer functions, segmentations and coordinates (as colours) from
+//! shape 1 to shape 2 through a functional map or a point map; compose and invert maps.
+//! The maths is in fmcore::transfer (course sections 2.4.6 and 2.7.1).
+
+use clap::Parser;
+use faer::{Mat, MatRef};
+use fmcore::array_io::{is_npz, npy_f64, npy_i64, npy_mat};
+use fmcore::error::{FmError, Result};
+use fmcore::formats::Spectrum;
+use fmcore::transfer::{self as tr, InvertMethod};
+use fmcore::Mesh;
+use fmtools::{
+    check_binary_stdout, display_name, read_bytes, read_index_vec, read_matrix, read_matrix_1d, read_mesh, run,
+    write_atomic, write_output, CommonArgs,
+};
+use std::path::Path;
+
+const TOOL: &str = "fm-transfer";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "fm-transfer",
+    version,
+    about = "Transfer functions, segmentations and coordinates through a functional or point map; compose and invert maps",
+    long_about = "Transfer functions, segmentations and coordinates from shape 1 to shape 2 through a functional \
+map C12 (k2 x k1): g = Phi2 C12 Phi1^T M1 f, or through a point map p2p_21 (n2,): g = f[p2p_21]. \
+Segmentations: the indicator function of every segment is transferred and each target vertex takes the \
+label with the largest value. Map algebra: --compose C12 C23 gives C13 = C23 C12; --compose-p2p P21 P32 \
+gives p2p_31 = p2p_21[p2p_32]; --invert C12 gives C21.",
+    after_help = "Examples:\n  \
+fm-transfer s1.npz s2.npz --fmap C12.npy f1.npy -o f2.npy\n  \
+fm-transfer s1.npz s2.npz --p2p p2p_21.npy f1.npy -o f2.npy\n  \
+fm-transfer s1.npz s2.npz --fmap C12.npy --labels seg1.txt -o seg2.txt --soft-out soft2.npy\n  \
+fm-transfer s1.npz s2.npz --fmap C12.npy --colors-out s2_colored.ply --source-colors-out s1_colored.ply\n  \
+fm-transfer --compose C12.npy C23.npy -o C13.npy\n  \
+fm-transfer --compose-p2p p2p_21.npy p2p_32.npy -o p2p_31.npy\n  \
+fm-transfer --invert C12.npy -o C21.npy\n\n\
+S1/S2 are fm-eigs spectra (.npz with evals, evecs, mass and optionally vertices/faces); with --p2p \
+they may also be meshes (OFF/OBJ/PLY). Functions are (n1, d) .npy (or text, one row per vertex); \
+labels are integers (.npy or text). An output path ending in .txt is written as text."
+)]
+struct Args {
+    /// Source shape: fm-eigs spectrum .npz (with --p2p also a mesh).
+    s1: Option<String>,
+    /// Target shape: fm-eigs spectrum .npz (with --p2p also a mesh).
+    s2: Option<String>,
+    /// Functions on the source, (n1, d) or (n1,) .npy or text.
+    f1: Option<String>,
+
+    /// Functional map C12 (k2 x k1) .npy or text.
+    #[arg(long, value_name = "C12")]
+    fmap: Option<String>,
+    /// Point map p2p_21 (n2,): target vertex i corresponds to source vertex p2p_21[i] (0-based).
+    #[arg(long, value_name = "P21")]
+    p2p: Option<String>,
+    /// Use only the leading K x K block of C12 (C12[:K, :K]); default: all of it.
+    #[arg(short = 'k', long, value_name = "K")]
+    k: Option<usize>,
+    /// Segmentation of the source: one integer label per vertex (.npy or text).
+    #[arg(long, value_name = "L1")]
+    labels: Option<String>,
+
+    /// Output: transferred functions (n2, d) .npy, labels (n2,) int64 .npy, or a map for the
+    /// algebra modes; `.txt` writes text; default stdout.
+    #[arg(short, long, value_name = "OUT")]
+    output: Option<String>,
+    /// With --labels: the transferred indicator functions (n2, L) .npy, columns in ascending label order.
+    #[arg(long, value_name = "SOFT")]
+    soft_out: Option<String>,
+    /// Write the target mesh as PLY with per-vertex colours: the source xyz normalised to RGB
+    /// and transferred, or the label palette with --labels.
+    #[arg(long, value_name = "OUT.ply")]
+    colors_out: Option<String>,
+    /// Write the source mesh as PLY with the same colouring (its own xyz, or its labels).
+    #[arg(long, value_name = "SRC.ply")]
+    source_colors_out: Option<String>,
+    /// Source mesh for --source-colors-out when S1 stores no vertices/faces.
+    #[arg(long, value_name = "MESH")]
+    mesh1: Option<String>,
+    /// Target mesh for --colors-out when S2 stores no vertices/faces.
+    #[arg(long, value_name = "MESH")]
+    mesh2: Option<String>,
+
+    /// Compose functional maps: C13 = C23 C12.
+    #[arg(long, num_args = 2, value_names = ["C12", "C23"])]
+    compose: Option<Vec<String>>,
+    /// Compose point maps: p2p_31 = p2p_21[p2p_32].
+    #[arg(long, num_args = 2, value_names = ["P21", "P32"])]
+    compose_p2p: Option<Vec<String>>,
+    /// Invert a functional map: C21 = C12^T if orthonormal, else the least-squares pseudo-inverse.
+    #[arg(long, value_name = "C12")]
+    invert: Option<String>,
+    /// How --invert inverts: auto (transpose when square and orthonormal within --ortho-tol),
+    /// transpose, or lstsq.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "transpose", "lstsq"])]
+    invert_method: String,
+    /// Orthonormality tolerance for --invert-method auto: ||C^T C - I||_F / sqrt(k1) <= TOL.
+    #[arg(long, default_value_t = 1e-6, value_name = "TOL")]
+    ortho_tol: f64,
+
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+/// A shape given on the command line: a spectrum, or (point-map mode only) a bare mesh.
+struct Shape {
+    name: String,
+    spectrum: Option<Spectrum>,
+    mesh: Option<Mesh>,
+    n: usize,
+}
+
+fn read_shape(path: &str, allow_mesh: bool) -> Result<Shape> {
+    let name = display_name(path).to_string();
+    let bytes = read_bytes(path)?;
+    if is_npz(&bytes) || !allow_mesh {
+        let s = Spectrum::from_npz(bytes).map_err(|e| e.context(&name))?;
+        let n = s.n();
+        let mesh = s.mesh.clone();
+        Ok(Shape { name, spectrum: Some(s), mesh, n })
+    } else {
+        let m = fmcore::mesh_io::read_mesh(&bytes, path).map_err(|e| e.context(&name))?;
+        Ok(Shape { name, spectrum: None, n: m.n_vertices(), mesh: Some(m) })
+    }
+}
+
+/// The mesh to colour: `--meshX` if given, else the one stored in the spectrum.
+fn colour_mesh(shape: &Shape, override_path: &Option<String>, flag: &str) -> Result<Mesh> {
+    let mesh = match override_path {
+        Some(p) => read_mesh(p)?,
+        None => shape.mesh.clone().ok_or_else(|| {
+            FmError::usage(format!("{}: stores no vertices/faces; give the mesh with {flag} MESH", shape.name))
+        })?,
+    };
+    if mesh.n_vertices() != shape.n {
+        let what = override_path.as_deref().unwrap_or(&shape.name);
+        return Err(FmError::input(format!(
+            "{what}: the mesh has {} vertices but {} has {}",
+            mesh.n_vertices(),
+            shape.name,
+            shape.n
+        )));
+    }
+    Ok(mesh)
+}
+
+fn is_txt(path: &str) -> bool {
+    Path::new(path).extension().is_some_and(|e| e.eq_ignore_ascii_case("txt"))
+}
+
+/// A matrix as `.npy` (or text for .txt): 1-D when `one_d` and it has one column.
+fn matrix_bytes(path: Option<&str>, m: MatRef<'_, f64>, one_d: bool) -> Vec<u8> {
+    if path.is_some_and(is_txt) {
+        let mut s = String::new();
+        for i in 0..m.nrows() {
+            let row: Vec<String> = (0..m.ncols()).map(|j| format!("{:e}", m[(i, j)])).collect();
+            s.push_str(&row.join(" "));
+            s.push('\n');
+        }
+        s.into_bytes()
+    } else if one_d && m.ncols() == 1 {
+        let v: Vec<f64> = (0..m.nrows()).map(|i| m[(i, 0)]).collect();
+        npy_f64(&[v.len()], &v)
+    } else {
+        npy_mat(m)
+    }
+}
+
+fn index_bytes(path: Option<&str>, v: &[i64]) -> Vec<u8> {
+    if path.is_some_and(is_txt) {
+        let mut s = String::with_capacity(v.len() * 6);
+        for x in v {
+            s.push_str(&x.to_string());
+            s.push('\n');
+        }
+        s.into_bytes()
+    } else {
+        npy_i64(&[v.len()], v)
+    }
+}
+
+/// All outputs are computed before anything is written; if a later write fails, the files
+/// already written by this run are removed (no partial output).
+struct Outputs {
+    files: Vec<(String, Vec<u8>)>,
+    stdout: Option<Vec<u8>>,
+}
+
+impl Outputs {
+    fn new() -> Self {
+        Outputs { files: Vec::new(), stdout: None }
+    }
+    fn add(&mut self, path: Option<&str>, bytes: Vec<u8>, binary: bool) -> Result<()> {
+        match path {
+            None | Some("-") => {
+                if binary {
+                    check_binary_stdout(None)?;
+                }
+                self.stdout = Some(bytes);
+            }
+            Some(p) => self.files.push((p.to_string(), bytes)),
+        }
+        Ok(())
+    }
+    fn write(self) -> Result<()> {
+        let mut done: Vec<&str> = Vec::new();
+        for (p, b) in &self.files {
+            if let Err(e) = write_atomic(Path::new(p), b) {
+                for d in &done {
+                    let _ = std::fs::remove_file(d);
+                }
+                return Err(e);
+            }
+            done.push(p);
+        }
+        if let Some(b) = &self.stdout {
+            write_output(None, b)?;
+        }
+        Ok(())
+    }
+}
+
+fn ply_bytes(mesh: &Mesh, colors: &[[u8; 3]]) -> Result<Vec<u8>> {
+    Ok(fmcore::mesh_io::write_ply(mesh, Some(colors)))
+}
+
+fn usage(msg: &str) -> FmError {
+    FmError::usage(msg.to_string())
+}
+
+fn algebra(a: &Args) -> Result<()> {
+    let out = a.output.as_deref();
+    let mut outs = Outputs::new();
+    if let Some(v) = &a.compose {
+        let c12 = read_matrix(&v[0])?;
+        let c23 = read_matrix(&v[1])?;
+        let c13 = tr::compose_fmaps(c12.as_ref(), c23.as_ref())
+            .map_err(|e| e.context(format!("{} then {}", display_name(&v[0]), display_name(&v[1]))))?;
+        outs.add(out, matrix_bytes(out, c13.as_ref(), false), !out.is_some_and(is_txt))?;
+    } else if let Some(v) = &a.compose_p2p {
+        let p21 = read_index_vec(&v[0])?;
+        let p32 = read_index_vec(&v[1])?;
+        // Shape 1's size is unknown here: only non-negativity of p2p_21 can be checked.
+        let p21 = tr::check_p2p(&p21, usize::MAX, None, display_name(&v[0]))?;
+        let p32 = tr::check_p2p(&p32, usize::MAX, None, display_name(&v[1]))?;
+        let p31 = tr::compose_p2p(&p21, &p32).map_err(|e| e.context(display_name(&v[1])))?;
+        let p31: Vec<i64> = p31.iter().map(|&x| x as i64).collect();
+        outs.add(out, index_bytes(out, &p31), !out.is_some_and(is_txt))?;
+    } else if let Some(p) = &a.invert {
+        let c12 = read_matrix(p)?;
+        let method = match a.invert_method.as_str() {
+            "transpose" => InvertMethod::Transpose,
+            "lstsq" => InvertMethod::LeastSquares,
+            _ => InvertMethod::Auto,
+        };
+        if !(a.ortho_tol >= 0.0) {
+            return Err(usage("--ortho-tol must be a non-negative number"));
+        }
+        let (c21, rep) = tr::invert_fmap(c12.as_ref(), method, a.ortho_tol).map_err(|e| e.context(display_name(p)))?;
+        let why = match (a.invert_method.as_str(), rep.method) {
+            ("auto", "transpose") => format!("orthonormal within {:e}", a.ortho_tol),
+            ("auto", _) if !rep.square => "not square".to_string(),
+            ("auto", _) => format!("not orthonormal within {:e}", a.ortho_tol),
+            _ => "as requested".to_string(),
+        };
+        if !a.common.quiet {
+            eprintln!(
+                "{TOOL}: invert: C is {}x{}, ||C^T C - I||_F/sqrt(k1) = {:.3e}, cond = {:.4e}, rank {}: {} ({why})",
+                c12.nrows(),
+                c12.ncols(),
+                rep.ortho_error,
+                rep.cond,
+                rep.rank,
+                if rep.method == "transpose" { "C21 = C12^T" } else { "C21 = pinv(C12), least squares" }
+            );
+        }
+        outs.add(out, matrix_bytes(out, c21.as_ref(), false), !out.is_some_and(is_txt))?;
+    }
+    outs.write()
+}
+
+fn transfer(a: &Args) -> Result<()> {
+    let (s1p, s2p) = match (&a.s1, &a.s2) {
+        (Some(x), Some(y)) => (x, y),
+        _ => return Err(usage("give the source and target shapes: fm-transfer S1.npz S2.npz --fmap C12.npy F1.npy")),
+    };
+    let through_p2p = match (&a.fmap, &a.p2p) {
+        (Some(_), None) => false,
+        (None, Some(_)) => true,
+        (Some(_), Some(_)) => return Err(usage("give either --fmap or --p2p, not both")),
+        (None, None) => return Err(usage("give the map: --fmap C12.npy or --p2p P21.npy")),
+    };
+    if a.f1.is_some() && a.labels.is_some() {
+        return Err(usage("give either functions (F1) or --labels, not both"));
+    }
+    if a.f1.is_none() && a.labels.is_none() {
+        if a.output.is_some() {
+            return Err(usage("-o needs something to transfer: F1 (functions) or --labels L1"));
+        }
+        if a.colors_out.is_none() && a.source_colors_out.is_none() {
+            return Err(usage("nothing to do: give F1, --labels, --colors-out or --source-colors-out"));
+        }
+    }
+    if a.soft_out.is_some() && a.labels.is_none() {
+        return Err(usage("--soft-out needs --labels"));
+    }
+    if a.k.is_some() && through_p2p {
+        return Err(usage("-k applies to --fmap only"));
+    }
+    if a.k == Some(0) {
+        return Err(usage("-k must be at least 1"));
+    }
+
+    let s1 = read_shape(s1p, through_p2p)?;
+    let s2 = read_shape(s2p, through_p2p)?;
+
+    // The map, as a closure-free enum so both paths share the code below.
+    enum Map {
+        F { c: Mat<f64> },
+        P { p: Vec<usize> },
+    }
+    let map = if let Some(cp) = &a.fmap {
+        let mut c = read_matrix(cp)?;
+        if let Some(k) = a.k {
+            let (r, cc) = (k.min(c.nrows()), k.min(c.ncols()));
+            c = c.as_ref().submatrix(0, 0, r, cc).to_owned();
+        }
+        let (sp1, sp2) = (s1.spectrum.as_ref().unwrap(), s2.spectrum.as_ref().unwrap());
+        tr::check_fmap_fits(c.as_ref(), sp1.k(), sp2.k()).map_err(|e| e.context(display_name(cp)))?;
+        Map::F { c }
+    } else {
+        let pp = a.p2p.as_ref().unwrap();
+        let raw = read_index_vec(pp)?;
+        let p = tr::check_p2p(&raw, s1.n, Some(s2.n), display_name(pp))?;
+        Map::P { p }
+    };
+    let apply = |f: MatRef<'_, f64>| -> Result<Mat<f64>> {
+        match &map {
+            Map::F { c } => {
+                let (sp1, sp2) = (s1.spectrum.as_ref().unwrap(), s2.spectrum.as_ref().unwrap());
+                tr::transfer_fmap(c.as_ref(), sp1.evecs.as_ref(), &sp1.mass, sp2.evecs.as_ref(), f)
+            }
+            Map::P { p } => Ok(tr::transfer_p2p(p, f)),
+        }
+    };
+
+    let mut outs = Outputs::new();
+    let out = a.output.as_deref();
+    let binary_out = !out.is_some_and(is_txt);
+    // Colours of each side, decided by the mode.
+    let mut colors1: Option<Vec<[u8; 3]>> = None;
+    let mut colors2: Option<Vec<[u8; 3]>> = None;
+    let want_colors = a.colors_out.is_some() || a.source_colors_out.is_some();
+
+    if let Some(lp) = &a.labels {
+        let l1 = read_index_vec(lp)?;
+        if l1.len() != s1.n {
+            return Err(FmError::input(format!(
+                "{}: {} labels but the source shape {} has {} vertices",
+                display_name(lp),
+                l1.len(),
+                s1.name,
+                s1.n
+            )));
+        }
+        if l1.is_empty() {
+            return Err(FmError::input(format!("{}: no labels", display_name(lp))));
+        }
+        let t = match &map {
+            Map::F { c } => {
+                let (sp1, sp2) = (s1.spectrum.as_ref().unwrap(), s2.spectrum.as_ref().unwrap());
+                tr::transfer_labels_fmap(c.as_ref(), sp1.evecs.as_ref(), &sp1.mass, sp2.evecs.as_ref(), &l1)?
+            }
+            Map::P { p } => tr::transfer_labels_p2p(p, &l1)?,
+        };
+        // Labels go to -o; without -o, to stdout unless other outputs were asked for.
+        if out.is_some() || (a.soft_out.is_none() && !want_colors) {
+            outs.add(out, index_bytes(out, &t.labels), binary_out)?;
+        }
+        if let Some(sp) = &a.soft_out {
+            outs.add(Some(sp), matrix_bytes(Some(sp), t.soft.as_ref(), false), true)?;
+        }
+        if want_colors {
+            colors1 = Some(tr::label_colors(&l1, &t.classes));
+            colors2 = Some(tr::label_colors(&t.labels, &t.classes));
+        }
+    } else {
+        if let Some(fp) = &a.f1 {
+            let (f, one_d) = read_matrix_1d(fp)?;
+            if f.nrows() != s1.n {
+                return Err(FmError::input(format!(
+                    "{}: {} rows but the source shape {} has {} vertices",
+                    display_name(fp),
+                    f.nrows(),
+                    s1.name,
+                    s1.n
+                )));
+            }
+            let g = apply(f.as_ref())?;
+            outs.add(out, matrix_bytes(out, g.as_ref(), one_d), binary_out)?;
+        }
+        if want_colors {
+            // Course figure 2.6: the source xyz scaled to [0,1]^3 are the colours; the target
+            // gets the transferred colour functions (clamped to [0,1]).
+            let m1 = colour_mesh(&s1, &a.mesh1, "--mesh1")?;
+            let rgb1 = tr::xyz_rgb_functions(&m1.vertices);
+            colors1 = Some(tr::rgb_to_u8(rgb1.as_ref()));
+            if a.colors_out.is_some() {
+                let rgb2 = apply(rgb1.as_ref())?;
+                colors2 = Some(tr::rgb_to_u8(rgb2.as_ref()));
+            }
+        }
+    }
+    if let Some(p) = &a.colors_out {
+        let m2 = colour_mesh(&s2, &a.mesh2, "--mesh2")?;
+        outs.add(Some(p), ply_bytes(&m2, colors2.as_ref().unwrap())?, true)?;
+    }
+    if let Some(p) = &a.source_colors_out {
+        let m1 = colour_mesh(&s1, &a.mesh1, "--mesh1")?;
+        outs.add(Some(p), ply_bytes(&m1, colors1.as_ref().unwrap())?, true)?;
+    }
+    outs.write()
+}
+
+fn main() {
+    let a = Args::parse();
+    a.common.init();
+    run(TOOL, || {
+        let n_alg = [a.compose.is_some(), a.compose_p2p.is_some(), a.invert.is_some()].iter().filter(|&&b| b).count();
+        if n_alg > 1 {
+            return Err(usage("give only one of --compose, --compose-p2p, --invert"));
+        }
+        if n_alg == 1 {
+            let transfer_opts = a.s1.is_some()
+                || a.fmap.is_some()
+                || a.p2p.is_some()
+                || a.labels.is_some()
+                || a.soft_out.is_some()
+                || a.colors_out.is_some()
+                || a.source_colors_out.is_some()
+                || a.k.is_some();
+            if transfer_opts {
+                return Err(usage("--compose/--compose-p2p/--invert take no shapes and no transfer options"));
+            }
+            return algebra(&a);
+        }
+        transfer(&a)
+    })
+}

@@ -1,0 +1,79 @@
+//! fm-zoomout: refine a functional map by spectral upsampling (ZoomOut, Melzi et al. 2019), as
+//! pyFM's `zoomout_refine`. The maths is in fmcore::refine.
+
+use clap::Parser;
+use fmcore::error::Result;
+use fmcore::{p2p, refine};
+use fmtools::{check_outputs, read_fmap_for, read_spectra_pair, run, write_index_vec, write_matrix, CommonArgs, Progress};
+
+const TOOL: &str = "fm-zoomout";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "fm-zoomout",
+    version,
+    about = "Refine a functional map by ZoomOut (spectral upsampling) up to size K",
+    long_about = "ZoomOut (Melzi et al. 2019), as pyFM's zoomout_refine: from C12 (k2, k1), repeat \
+{ p2p_21 = nearest neighbours of Phi2[:, :k2] among Phi1[:, :k1] C12^T; k1 += S, k2 += S; \
+C12 = Phi2[:, :k2]^T M2 Phi1[p2p_21, :k1] } until the larger size reaches K (pyFM nit = (K - k) / S; \
+a last shorter step if S does not divide K - k). The result is (k2 + K - max(k1,k2), k1 + K - max(k1,k2)), \
+i.e. K x K for a square input.",
+    after_help = "Examples:\n  \
+fm-zoomout s1.npz s2.npz C12_20.npy --k-final 100 -o C12_100.npy --p2p-out p2p_21.npy\n  \
+fm-solve ... | fm-zoomout s1.npz s2.npz - --k-final 100 --step 5 -o C12.npy\n\n\
+S1/S2 are fm-eigs spectra (.npz: evals, evecs (n, k), mass (n,)) with at least K eigenpairs. \
+C12 is (k2, k1) .npy or text. Outputs: C12 .npy; p2p_21 (n2,) int64 .npy (0-based), the map of the final C12."
+)]
+struct Args {
+    /// Source spectrum (fm-eigs .npz), or `-`.
+    s1: String,
+    /// Target spectrum (fm-eigs .npz), or `-`.
+    s2: String,
+    /// Initial functional map C12 (k2, k1) .npy/text, or `-`.
+    c12: String,
+    /// Final size K (of the larger side of C12).
+    #[arg(long, value_name = "K")]
+    k_final: usize,
+    /// Size increase per iteration.
+    #[arg(long, default_value_t = 1, value_name = "S")]
+    step: usize,
+    /// Output: refined C12 .npy; default stdout.
+    #[arg(short, long, value_name = "OUT")]
+    output: Option<String>,
+    /// Also write the point map p2p_21 of the refined map (n2,) int64 .npy.
+    #[arg(long, value_name = "P21")]
+    p2p_out: Option<String>,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn main() {
+    let args = Args::parse();
+    args.common.init();
+    run(TOOL, || body(&args))
+}
+
+fn body(a: &Args) -> Result<()> {
+    let out = a.output.as_deref();
+    let mut outs = vec![out];
+    if let Some(p) = &a.p2p_out {
+        outs.push(Some(p.as_str()));
+    }
+    check_outputs(&outs)?;
+    let (s1, s2) = read_spectra_pair(&a.s1, &a.s2, &a.c12)?;
+    let c = read_fmap_for(&a.c12, &s1, &s2)?;
+    let prog = Progress::new(TOOL, a.common.quiet);
+    let r = refine::zoomout(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, a.k_final, a.step, &mut |it, k| {
+        prog.update(&format!("iteration {it}, size {k}"))
+    })
+    .map_err(|e| if e.kind == fmcore::error::ErrorKind::Input { e.context("--k-final") } else { e })?;
+    prog.done();
+    let p = match &a.p2p_out {
+        Some(_) => Some(p2p::fmap_to_p2p(r.c12.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), false)?),
+        None => None,
+    };
+    if let (Some(path), Some(p)) = (&a.p2p_out, &p) {
+        write_index_vec(Some(path), p)?;
+    }
+    write_matrix(out, r.c12.as_ref())
+}
