@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer clean
+.PHONY: all build venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace clean
 
 all: build
 
@@ -40,5 +40,11 @@ bench-pmf: build venv
 bench-transfer: build venv
 	$(PY) scripts/bench_transfer.py
 
+bench-laplace: build venv
+	$(PY) scripts/bench_laplace.py
+
 clean:
 	rm -rf out
+
+# `make bench DATASET=...` (pattern rules over ../shared/data pair lists)
+include bench.mk

@@ -117,7 +117,9 @@ fn neighbour_shift_is_edge_over_sqrt_area_and_outputs_written() {
     let sqrt_area = (((NX - 1) as f64 * H) * ((NY - 1) as f64 * H)).sqrt();
     let want = H / sqrt_area;
     let mean = json_num(&report, "mean");
-    assert!((mean - want).abs() < 0.02 * want, "mean {mean} vs edge/sqrt(area) {want}");
+    // The heat method is least accurate at one ring from the source (it smooths over a time
+    // t = h^2): it gives 0.85 h here, so "about one edge" means within 25%.
+    assert!((mean - want).abs() < 0.25 * want, "mean {mean} vs edge/sqrt(area) {want}");
     assert!((json_num(&report, "sqrt_area") - sqrt_area).abs() < 1e-12);
     assert!(std::fs::read(&pv).unwrap().starts_with(b"\x93NUMPY"));
     assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG\r\n\x1a\n"));
@@ -126,6 +128,29 @@ fn neighbour_shift_is_edge_over_sqrt_area_and_outputs_written() {
     let (code, _, err) = run(&["--plot", png2.to_str().unwrap(), rep.to_str().unwrap(), rep.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert!(std::fs::read(&png2).unwrap().len() > 1000);
+}
+
+#[test]
+fn far_map_matches_euclidean_distances_on_a_flat_grid() {
+    // On a flat convex grid, geodesic = Euclidean distance: map i -> n-1-i (point reflection).
+    let (nx, ny, h) = (31, 21, 0.05);
+    let d = tmpdir("far");
+    let mesh = grid_off(&d, nx, ny, h);
+    let n = nx * ny;
+    let refl: Vec<i64> = (0..n as i64).rev().collect();
+    let map = write_txt(&d, "p2p.txt", &refl);
+    let (code, out, err) = run(&[mesh.to_str().unwrap(), map.to_str().unwrap(), "--gt", "identity", "--batch", "50"]);
+    assert_eq!(code, 0, "{err}");
+    let sqrt_area = (((nx - 1) as f64 * h) * ((ny - 1) as f64 * h)).sqrt();
+    let mut want = 0.0;
+    for i in 0..n {
+        let j = n - 1 - i;
+        let (xi, yi, xj, yj) = ((i % nx) as f64, (i / nx) as f64, (j % nx) as f64, (j / nx) as f64);
+        want += h * ((xi - xj).powi(2) + (yi - yj).powi(2)).sqrt();
+    }
+    want /= n as f64 * sqrt_area;
+    let mean = json_num(&out, "mean");
+    assert!((mean - want).abs() < 0.02 * want, "mean {mean} vs exact {want}");
 }
 
 #[test]

@@ -147,6 +147,15 @@ fn nan_inputs() {
     c.fails(&["s1.npz", "s2.npz", "--fmap", "Cinf.npy", "F1.npy", "-o", "o.npy"], 1, "Cinf.npy: array contains a non-finite value (inf)", &["o.npy"]);
     c.fails(&["--invert", "Cinf.npy", "-o", "o.npy"], 1, "Cinf.npy: array contains a non-finite value", &["o.npy"]);
     c.fails(&["nan.npz", "s2.npz", "--fmap", "C.npy", "F1.npy", "-o", "o.npy"], 1, "nan.npz: evecs contains a non-finite value (NaN)", &["o.npy"]);
+    // An archive without 'mass' is no spectrum, in both modes.
+    let mut z = fmcore::array_io::NpzOut::new();
+    z.add("evals", npy_f64(&[1], &[0.0]));
+    z.add("evecs", npy_f64(&[4, 1], &[0.5; 4]));
+    c.write("nomass.npz", &z.to_bytes().unwrap());
+    c.fails(&["nomass.npz", "s2.npz", "--fmap", "C.npy", "F1.npy", "-o", "o.npy"], 1, "nomass.npz: missing array 'mass'", &["o.npy"]);
+    c.fails(&["nomass.npz", "s2.npz", "--p2p", "p.npy", "F1.npy", "-o", "o.npy"], 1, "nomass.npz: not an fm-eigs spectrum (no 'mass' array)", &["o.npy"]);
+    c.write("garbage.off", b"OFF\n3 1 0\n0 0\n");
+    c.fails(&["garbage.off", "s2.npz", "--p2p", "p.npy", "F1.npy", "-o", "o.npy"], 1, "garbage.off: ", &["o.npy"]);
 }
 
 #[test]

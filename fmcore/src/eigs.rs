@@ -513,6 +513,9 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
     Ok(Eigen { evals, evecs, stats })
 }
 
+/// Lock a Ritz pair when its residual is below LOCK_FACTOR * tol.
+const LOCK_FACTOR: f64 = 0.1;
+
 /// What the Krylov iteration needs.
 struct Ops<'a> {
     chol: &'a SparseCholesky,
@@ -649,6 +652,10 @@ fn krylov_schur(
             .collect();
         let conv: Vec<bool> = (0..kw).map(|j| resid[j] <= opts.tol).collect();
         let nconv = conv.iter().filter(|&&c| c).count();
+        // Locking drops the coupling of a locked vector to the rest of the basis (its residual),
+        // which then enters the residuals of the active Ritz vectors unaccounted: lock only pairs
+        // converged ten times tighter than asked.
+        let lock: Vec<bool> = (0..kw).map(|j| resid[j] <= LOCK_FACTOR * opts.tol).collect();
         stats.t_rr += tr.elapsed().as_secs_f64();
         progress(&format!(
             "{} of {k} eigenpairs converged, {} solves, {} restarts",
@@ -687,9 +694,10 @@ fn krylov_schur(
             )));
         }
         let tt = Instant::now();
-        let mut sel: Vec<usize> = (0..kw).filter(|&j| conv[j]).collect();
-        let n_unconv = keep_total - l - nconv;
-        sel.extend((0..nact).filter(|&j| j >= kw || !conv[j]).take(n_unconv));
+        let nlock = lock.iter().filter(|&&c| c).count();
+        let mut sel: Vec<usize> = (0..kw).filter(|&j| lock[j]).collect();
+        let n_unconv = keep_total - l - nlock;
+        sel.extend((0..nact).filter(|&j| j >= kw || !lock[j]).take(n_unconv));
         let a = sel.len();
         let ysel = Mat::from_fn(nact, a, |i, j| y[(i, sel[j])]);
         // V[:, l..l+a] = V[:, l..m] Ysel, by row chunks (no n x a temporary).
@@ -715,7 +723,7 @@ fn krylov_schur(
         // New coupling S = E Ysel, zero for the locked (converged) columns.
         let mut s = Mat::zeros(b, a);
         matmul(s.as_mut(), Accum::Replace, e, ysel.as_ref(), 1.0, Par::Seq);
-        for j in 0..nconv {
+        for j in 0..nlock {
             for i in 0..b {
                 s[(i, j)] = 0.0;
             }
@@ -726,9 +734,9 @@ fn krylov_schur(
             h[(l + j, l + j)] = theta[sj];
         }
         h.as_mut().submatrix_mut(l + a, l, b, a).copy_from(&s);
-        locked_theta.extend(sel[..nconv].iter().map(|&j| theta[j]));
+        locked_theta.extend(sel[..nlock].iter().map(|&j| theta[j]));
         m = l + a;
-        l += nconv;
+        l += nlock;
         stats.t_restart += tt.elapsed().as_secs_f64();
     }
 }
@@ -840,6 +848,27 @@ mod tests {
         let (de, _) = dense_eigs(&w, &mm, 30).unwrap();
         for i in 0..30 {
             assert!((de[i] - it.evals[i]).abs() < 1e-9 * (1.0 + de[i]), "{i}: {} vs {}", de[i], it.evals[i]);
+        }
+    }
+}
+#[cfg(test)]
+mod debug_tests {
+    use super::*;
+    #[test]
+    #[ignore]
+    fn debug_residuals() {
+        let bytes = std::fs::read("/work/shared/data/faust_6890/tr_reg_000.off").unwrap();
+        let mesh = crate::mesh_io::read_mesh(&bytes, "a.off").unwrap();
+        let lap = crate::laplacian::laplacian(&mesh, crate::laplacian::MassKind::Barycentric).unwrap();
+        let e = laplacian_eigs(&lap, &EigsOptions::new(100), &mut |_| {}).unwrap();
+        let n = mesh.n_vertices();
+        let m = lap.mass.lumped();
+        let mut wx = Mat::zeros(n, 100);
+        sparse_dense_matmul(wx.as_mut(), Accum::Replace, lap.stiffness.as_ref(), e.evecs.as_ref(), 1.0, Par::Seq);
+        let win = e.evals[99] + e.stats.shift;
+        for j in 0..100 {
+            let r: f64 = (0..n).map(|i| (wx[(i, j)] - e.evals[j] * m[i] * e.evecs[(i, j)]).powi(2) / m[i]).sum::<f64>().sqrt();
+            eprintln!("{j} {:.6} {:.3e}", e.evals[j], r / win);
         }
     }
 }

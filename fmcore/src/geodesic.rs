@@ -582,7 +582,9 @@ mod tests {
             let (mut max_rel, mut sum_rel, mut cnt) = (0.0f64, 0.0, 0);
             for (i, p) in m.vertices.iter().enumerate() {
                 let exact = norm(sub(*p, ps));
-                if d[(i, j)] > dj[i] * 1.01 + 1e-9 { eprintln!("above Dijkstra at {i} {:?}: {} vs {} exact {}", p, d[(i,j)], dj[i], norm(sub(*p, ps))); }
+                // The heat method overestimates by up to ~2% near the corners of the square
+                // (its Neumann boundary condition), where Dijkstra is exact (grid diagonals).
+                assert!(d[(i, j)] <= dj[i] * 1.03 + 1e-9, "above Dijkstra at {i}: {} vs {}", d[(i, j)], dj[i]);
                 // away from the boundary (heat method's boundary effect) and the source
                 let border = p[0].min(p[1]).min(1.0 - p[0]).min(1.0 - p[1]);
                 if border > 0.15 && exact > 0.1 {
@@ -593,7 +595,6 @@ mod tests {
                 }
             }
             let mean = sum_rel / cnt as f64;
-            eprintln!("source {s}: mean {mean} max {max_rel}");
             assert!(mean < 0.02 && max_rel < 0.05, "source {s}: mean rel err {mean}, max {max_rel}");
             assert_eq!(d[(s, j)], 0.0);
         }
@@ -601,7 +602,7 @@ mod tests {
 
     #[test]
     fn sphere_close_to_great_circle() {
-        let m = icosphere(4); // 2562 vertices
+        let m = icosphere(4); // 2562 vertices, mean edge about 0.076
         let hg = HeatGeodesic::new(&m).unwrap();
         let srcs = [0usize, 17, 1000];
         let d = hg.distances(&srcs);
@@ -609,20 +610,18 @@ mod tests {
         for (j, &s) in srcs.iter().enumerate() {
             let dj = dijkstra(&g, s);
             let ps = m.vertices[s];
-            let (mut max_rel, mut sum_rel, mut cnt) = (0.0f64, 0.0, 0);
+            let (mut max_abs, mut sum_rel, mut cnt) = (0.0f64, 0.0, 0);
             for (i, p) in m.vertices.iter().enumerate() {
                 let exact = dot(*p, ps).clamp(-1.0, 1.0).acos();
-                if d[(i, j)] > dj[i] * 1.01 + 1e-9 { eprintln!("above Dijkstra at {i}: {} vs {}", d[(i, j)], dj[i]); }
-                if exact > 0.2 && exact < std::f64::consts::PI - 0.2 {
-                    let rel = (d[(i, j)] - exact).abs() / exact;
-                    max_rel = max_rel.max(rel);
-                    sum_rel += rel;
+                assert!(d[(i, j)] <= dj[i] * 1.01 + 1e-9, "above Dijkstra at {i}: {} vs {}", d[(i, j)], dj[i]);
+                max_abs = max_abs.max((d[(i, j)] - exact).abs());
+                if exact > 0.2 {
+                    sum_rel += (d[(i, j)] - exact).abs() / exact;
                     cnt += 1;
                 }
             }
             let mean = sum_rel / cnt as f64;
-            eprintln!("source {s}: mean {mean} max {max_rel}");
-            assert!(mean < 0.02 && max_rel < 0.05, "source {s}: mean rel err {mean}, max {max_rel}");
+            assert!(mean < 0.02 && max_abs < 0.05, "source {s}: mean rel err {mean}, max abs err {max_abs}");
         }
     }
 

@@ -93,38 +93,88 @@ struct QueryState {
     overflow: bool,
 }
 
+/// Scores per chunk in [`chunk_mins`]: 8 AVX-512 vectors.
+const CHUNK: usize = 128;
+
+/// Minimum of every `CHUNK`-long piece of `g` (the last one may be shorter) into `out`.
+#[inline(always)]
+fn chunk_mins_body(g: &[f32], out: &mut [f32]) {
+    const L: usize = 16;
+    for (ch, o) in g.chunks(CHUNK).zip(out.iter_mut()) {
+        let mut lanes = [f32::INFINITY; L];
+        let mut it = ch.chunks_exact(L);
+        for v in &mut it {
+            for l in 0..L {
+                lanes[l] = if v[l] < lanes[l] { v[l] } else { lanes[l] };
+            }
+        }
+        let mut m = lanes.iter().fold(f32::INFINITY, |a, &b| if b < a { b } else { a });
+        for &v in it.remainder() {
+            m = if v < m { v } else { m };
+        }
+        *o = m;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn chunk_mins_avx512(g: &[f32], out: &mut [f32]) {
+    chunk_mins_body(g, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn chunk_mins_avx2(g: &[f32], out: &mut [f32]) {
+    chunk_mins_body(g, out)
+}
+
+/// The same code compiled for the widest vector unit the CPU has (runtime detection).
+fn chunk_mins(g: &[f32], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the feature (checked just above).
+            return unsafe { chunk_mins_avx512(g, out) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return unsafe { chunk_mins_avx2(g, out) };
+        }
+    }
+    chunk_mins_body(g, out)
+}
+
 impl QueryState {
+    /// Scan one block of f32 scores (s = ||x||^2 - 2 q.x for the data rows offset..);
+    /// `mins` is scratch for the chunk minima.
     #[inline]
-    fn push(&mut self, v: f32, j: usize) {
-        if v < self.best {
-            self.best = v;
-            self.thresh = v + self.window;
+    fn scan(&mut self, g: &[f32], offset: usize, mins: &mut [f32]) {
+        let nch = g.len().div_ceil(CHUNK);
+        let mins = &mut mins[..nch];
+        chunk_mins(g, mins);
+        let bmin = mins.iter().fold(f32::INFINITY, |a, &b| if b < a { b } else { a });
+        if bmin > self.thresh {
+            return;
+        }
+        if bmin < self.best {
+            self.best = bmin;
+            self.thresh = bmin + self.window;
             let t = self.thresh;
             self.cands.retain(|c| c.0 <= t);
         }
-        if self.cands.len() >= MAX_CANDIDATES {
-            self.overflow = true;
-        } else {
-            self.cands.push((v, j as u32));
-        }
-    }
-
-    /// Scan one block of scores s = xn + g (g = -2 X_b q).
-    #[inline]
-    fn scan(&mut self, g: &[f32], xn: &[f32], offset: usize) {
-        const CH: usize = 16;
-        for (c, (gc, xc)) in g.chunks(CH).zip(xn.chunks(CH)).enumerate() {
-            // Vectorisable chunk minimum first; the scalar path only when something passes.
-            let mut mn = f32::INFINITY;
-            for (a, b) in gc.iter().zip(xc) {
-                let v = a + b;
-                mn = if v < mn { v } else { mn };
+        // Collect the (few) scores within the window from the chunks that hold any.
+        let t = self.thresh;
+        for (c, &m) in mins.iter().enumerate() {
+            if m > t {
+                continue;
             }
-            if mn <= self.thresh {
-                for (k, (a, b)) in gc.iter().zip(xc).enumerate() {
-                    let v = a + b;
-                    if v <= self.thresh {
-                        self.push(v, offset + c * CH + k);
+            let start = c * CHUNK;
+            for (k, &v) in g[start..(start + CHUNK).min(g.len())].iter().enumerate() {
+                if v <= t {
+                    if self.cands.len() >= MAX_CANDIDATES {
+                        self.overflow = true;
+                    } else {
+                        self.cands.push((v, (offset + start + k) as u32));
                     }
                 }
             }
@@ -149,17 +199,28 @@ pub fn nearest_brute(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
     // Centre both sets on the data mean: distances are unchanged, norms (and so the rounding
     // window, which scales with them) become as small as possible.
     let mu: Vec<f64> = (0..d).map(|k| data.col(k).iter().sum::<f64>() / n as f64).collect();
-    let xf = Mat::<f32>::from_fn(n, d, |i, k| (data[(i, k)] - mu[k]) as f32);
-    let qf = Mat::<f32>::from_fn(m, d, |i, k| (queries[(i, k)] - mu[k]) as f32);
+    // Augmented so that one product gives the scores: X' = [X, ||x||^2], Q' = [-2 Q, 1] and
+    // X' Q'^T = ||x||^2 - 2 X Q^T (the scaling by -2 is exact in binary floating point).
+    let mut xf = Mat::<f32>::zeros(n, d + 1);
+    let mut qf = Mat::<f32>::zeros(m, d + 1);
+    for k in 0..d {
+        let (xc, qc) = (data.col(k), queries.col(k));
+        for (o, v) in xf.col_as_slice_mut(k).iter_mut().zip(xc.iter()) {
+            *o = (v - mu[k]) as f32;
+        }
+        for (o, v) in qf.col_as_slice_mut(k).iter_mut().zip(qc.iter()) {
+            *o = (v - mu[k]) as f32;
+        }
+    }
     let mut xn64 = vec![0.0f64; n];
     for k in 0..d {
-        for (i, &v) in xf.col(k).iter().enumerate() {
+        for (i, &v) in xf.col_as_slice(k).iter().enumerate() {
             xn64[i] += v as f64 * v as f64;
         }
     }
     let mut qn64 = vec![0.0f64; m];
     for k in 0..d {
-        for (i, &v) in qf.col(k).iter().enumerate() {
+        for (i, &v) in qf.col_as_slice(k).iter().enumerate() {
             qn64[i] += v as f64 * v as f64;
         }
     }
@@ -167,7 +228,15 @@ pub fn nearest_brute(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
         // Outside the f32 range: no screening.
         return nearest_naive(data, queries);
     }
-    let xn32: Vec<f32> = xn64.iter().map(|&v| v as f32).collect();
+    for (o, &v) in xf.col_as_slice_mut(d).iter_mut().zip(&xn64) {
+        *o = v as f32;
+    }
+    for k in 0..d {
+        for o in qf.col_as_slice_mut(k) {
+            *o *= -2.0;
+        }
+    }
+    qf.col_as_slice_mut(d).fill(1.0);
     let r = xn64.iter().cloned().fold(0.0, f64::max).sqrt();
     // Rounding bound (Higham, Thm 3.5, with the f32 conversions of q and x and the final
     // additions): |s32 - s| <= (d + 4) u (||x||^2 + 2 ||q|| ||x||). The window is 2E, and we
@@ -191,14 +260,14 @@ pub fn nearest_brute(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
                     overflow: false,
                 })
                 .collect();
+            let mut mins = vec![0.0f32; DATA_BLOCK.div_ceil(CHUNK)];
             let mut d0 = 0;
             while d0 < n {
                 let db = DATA_BLOCK.min(n - d0);
-                // g = -2 X_b Q_b^T: column i holds the scores of query i against the block.
-                matmul(g.as_mut().subrows_mut(0, db), Accum::Replace, xf.as_ref().subrows(d0, db), qblk.transpose(), -2.0f32, Par::Seq);
-                let xn = &xn32[d0..d0 + db];
+                // g = X'_b Q'_b^T: column i holds the scores of query i against the block.
+                matmul(g.as_mut().subrows_mut(0, db), Accum::Replace, xf.as_ref().subrows(d0, db), qblk.transpose(), 1.0f32, Par::Seq);
                 for (i, s) in st.iter_mut().enumerate() {
-                    s.scan(&g.col_as_slice(i)[..db], xn, d0);
+                    s.scan(&g.col_as_slice(i)[..db], d0, &mut mins);
                 }
                 d0 += db;
             }

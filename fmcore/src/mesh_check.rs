@@ -23,6 +23,42 @@ use crate::laplacian::count_degenerate_faces;
 use crate::mesh::{norm, sub, Mesh};
 use serde::Serialize;
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// A fast non-cryptographic hasher for integer keys (the multiply-rotate step of rustc's FxHash):
+/// the maps below hold millions of small integer keys, where SipHash dominated the run time.
+#[derive(Default, Clone, Copy)]
+struct FxHasher(u64);
+
+impl Hasher for FxHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        // Integer slices (e.g. `[usize; 3]`) arrive here as raw bytes: 8 at a time.
+        let mut chunks = bytes.chunks_exact(8);
+        for c in &mut chunks {
+            self.write_u64(u64::from_le_bytes(c.try_into().unwrap()));
+        }
+        for &b in chunks.remainder() {
+            self.write_u64(b as u64);
+        }
+    }
+    #[inline]
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    #[inline]
+    fn write_usize(&mut self, v: usize) {
+        self.write_u64(v as u64);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+type FastMap<K, V> = HashMap<K, V, BuildHasherDefault<FxHasher>>;
+
+fn fast_map<K, V>(cap: usize) -> FastMap<K, V> {
+    HashMap::with_capacity_and_hasher(cap, Default::default())
+}
 
 /// The `fm-laplace --check` report (serialised as JSON, one field per line).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -88,10 +124,10 @@ fn has_repeat(f: &[usize; 3]) -> bool {
 pub fn check_mesh(mesh: &Mesh) -> MeshReport {
     let n = mesh.n_vertices();
     // Per undirected edge (a < b): number of faces, and signed count of a->b traversals.
-    let mut edges: HashMap<(usize, usize), (u32, i32)> = HashMap::with_capacity(mesh.n_faces() * 2);
+    let mut edges: FastMap<(usize, usize), (u32, i32)> = fast_map(mesh.n_faces() * 2);
     let mut used = vec![false; n];
     let mut parent: Vec<usize> = (0..n).collect();
-    let mut seen_faces: HashMap<[usize; 3], ()> = HashMap::with_capacity(mesh.n_faces());
+    let mut seen_faces: FastMap<[usize; 3], ()> = fast_map(mesh.n_faces());
     let (mut duplicate, mut repeated) = (0, 0);
     let mut kept = 0usize;
     for f in &mesh.faces {
@@ -120,7 +156,7 @@ pub fn check_mesh(mesh: &Mesh) -> MeshReport {
     let (mut boundary, mut nonmanifold, mut misoriented) = (0, 0, 0);
     let mut length_sum = 0.0;
     // Boundary graph, for the loop count.
-    let mut bparent: HashMap<usize, usize> = HashMap::new();
+    let mut bparent: FastMap<usize, usize> = fast_map(0);
     let mut bedges = Vec::new();
     for (&(a, b), &(count, dir)) in &edges {
         length_sum += norm(sub(mesh.vertices[a], mesh.vertices[b]));
@@ -139,7 +175,7 @@ pub fn check_mesh(mesh: &Mesh) -> MeshReport {
     // Union-find on the boundary vertices, relabelled 0..V_b.
     let mut bverts: Vec<usize> = bparent.keys().copied().collect();
     bverts.sort_unstable();
-    let id: HashMap<usize, usize> = bverts.iter().enumerate().map(|(i, &v)| (v, i)).collect();
+    let id: FastMap<usize, usize> = bverts.iter().enumerate().map(|(i, &v)| (v, i)).collect();
     let mut bp: Vec<usize> = (0..bverts.len()).collect();
     for &(a, b) in &bedges {
         union(&mut bp, id[&a], id[&b]);
@@ -191,7 +227,7 @@ pub fn check_mesh(mesh: &Mesh) -> MeshReport {
 /// Returns the cleaned mesh and one warning line per kind of problem found (removed faces,
 /// zero-area faces kept, zero-mass vertices).
 pub fn clean_mesh(mesh: &Mesh) -> (Mesh, Vec<String>) {
-    let mut seen: HashMap<[usize; 3], ()> = HashMap::with_capacity(mesh.n_faces());
+    let mut seen: FastMap<[usize; 3], ()> = fast_map(mesh.n_faces());
     let (mut duplicate, mut repeated) = (0usize, 0usize);
     let mut faces = Vec::with_capacity(mesh.n_faces());
     for f in &mesh.faces {

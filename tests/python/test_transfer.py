@@ -299,3 +299,28 @@ def test_usage_errors(tmp):
     assert r.returncode == 2
     r = subprocess.run([tool("fm-transfer"), "a.npz", "b.npz"], capture_output=True)
     assert r.returncode == 2 and b"give the map" in r.stderr
+
+
+def test_with_our_fm_eigs(tmp):
+    """The spectra written by our fm-eigs work as fm-transfer inputs (same .npz contract)."""
+    from conftest import BIN
+
+    src = DATA / "faust_r"
+    if not (BIN / "fm-eigs").exists() or not (src / "tr_reg_000.off").exists():
+        pytest.skip("fm-eigs not built or bundled data missing")
+    s1, s2 = tmp / "a.npz", tmp / "b.npz"
+    run([tool("fm-eigs"), "-k", "30", str(src / "tr_reg_000.off"), "-o", str(s1)])
+    run([tool("fm-eigs"), "-k", "30", str(src / "tr_reg_001.off"), "-o", str(s2)])
+    a, b = load(s1), load(s2)
+    rng = np.random.default_rng(2)
+    c = rng.standard_normal((25, 30))
+    np.save(tmp / "C.npy", c)
+    f = rng.standard_normal((a["evecs"].shape[0], 2))
+    np.save(tmp / "F.npy", f)
+    ft(s1, s2, "--fmap", tmp / "C.npy", tmp / "F.npy", "-o", tmp / "G.npy")
+    want = b["evecs"][:, :25] @ (c @ (a["evecs"].T @ (a["mass"][:, None] * f)))
+    assert np.abs(np.load(tmp / "G.npy") - want).max() <= 1e-10 * np.abs(want).max()
+    ft(s1, s2, "--fmap", tmp / "C.npy", "--colors-out", tmp / "t.ply")
+    import trimesh
+
+    assert trimesh.load(str(tmp / "t.ply"), process=False).vertices.shape == b["vertices"].shape

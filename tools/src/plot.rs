@@ -237,12 +237,13 @@ pub fn cumulative_curves(series: &[Series], title: &str, xlabel: &str, xmax: f64
     cv.text((PLOT_W as i64 - Canvas::text_width(title)) / 2, 18, title, BLACK);
     cv.text((f.left + f.right) / 2 - Canvas::text_width(xlabel) / 2, f.bottom + 42, xlabel, BLACK);
     cv.text(10, f.top - 24, "% OF PAIRS", BLACK);
-    // Curves.
+    // Curves, the first ones thicker so that curves drawn on top of each other stay visible.
     for (k, s) in series.iter().enumerate() {
         let c = PALETTE[k % PALETTE.len()];
+        let thick = (6 - 2 * k as i64).max(2);
         let pts: Vec<(f64, f64)> = s.x.iter().zip(&s.y).map(|(&x, &y)| f.map(x, y)).collect();
         for w in pts.windows(2) {
-            cv.line(w[0], w[1], 3, c);
+            cv.line(w[0], w[1], thick, c);
         }
         if pts.len() == 1 {
             cv.rect(pts[0].0 as i64 - 2, pts[0].1 as i64 - 2, pts[0].0 as i64 + 2, pts[0].1 as i64 + 2, c);

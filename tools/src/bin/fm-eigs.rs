@@ -1,1 +1,134 @@
-fn main(){}
+//! fm-eigs: the k smallest Laplace-Beltrami eigenpairs W phi = lambda M phi of a mesh (or of an
+//! fm-laplace .npz), as the Spectrum .npz (evals, evecs, mass, vertices/faces).
+
+use clap::Parser;
+use fmcore::eigs::{laplacian_eigs, EigsOptions};
+use fmcore::error::{FmError, Result};
+use fmcore::formats::{laplacian_from_npz, Spectrum};
+use fmcore::laplacian::{laplacian, MassKind};
+use fmcore::mesh_check::clean_mesh;
+use fmtools::{check_binary_stdout, display_name, read_bytes, run, warn, write_output, CommonArgs, Progress};
+
+const TOOL: &str = "fm-eigs";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "fm-eigs",
+    version,
+    about = "The k smallest Laplace-Beltrami eigenpairs of a triangle mesh (spectrum .npz)",
+    long_about = "Reads a triangle mesh (OFF, OBJ, PLY; cleaned and assembled exactly like fm-laplace) or an \
+fm-laplace .npz (`-` = stdin, sniffed) and solves W phi = lambda M phi for the k smallest eigenvalues by \
+shift-invert block Krylov-Schur on a sparse Cholesky factor of W + s M (s = 0.01 / area).\n\n\
+Output .npz: evals (k,) ascending, evecs (n, k) float64 with Phi^T M Phi = I, mass (n,) the lumped vertex \
+areas, vertices (n,3) and faces (m,3) when known. Vertices with zero mass (isolated) are left out of the \
+problem and get 0 in every eigenvector (warning). Sign convention: the entry of largest |value| of each \
+eigenvector is positive; within repeated eigenvalues the basis is arbitrary (the subspace is not).\n\n\
+In Python: s = np.load('spec.npz'); s['evals'], s['evecs']  (pyFM: mesh.eigenvalues, mesh.eigenvectors)",
+    after_help = "Examples:\n  \
+fm-eigs tr_reg_000.off -k 100 -o spec.npz\n  \
+fm-laplace a.off | fm-eigs - -k 100 > a.spec.npz\n  \
+fm-eigs L.npz -k 200 --tol 1e-12 -o spec.npz\n  \
+fm-eigs shape.ply -k 50 --mass full -o spec.npz"
+)]
+struct Args {
+    /// Input: mesh (.off/.obj/.ply), fm-laplace .npz, or `-` for stdin.
+    #[arg(value_name = "INPUT")]
+    input: String,
+    /// Number of eigenpairs.
+    #[arg(short, long)]
+    k: usize,
+    /// Output .npz. Default: stdout (refused on a terminal).
+    #[arg(short, long, value_name = "OUT")]
+    output: Option<String>,
+    /// Mass matrix for a mesh input: barycentric (default, pyFM's), voronoi or full. An .npz
+    /// input carries its own mass.
+    #[arg(long, value_name = "KIND")]
+    mass: Option<String>,
+    /// Residual tolerance: ||W phi - lambda M phi||_{M^-1} <= tol (lambda_k + s) for every pair.
+    #[arg(long, default_value_t = 1e-10)]
+    tol: f64,
+    /// Block size of the Krylov method (0 = automatic, 16). Use at least the largest expected
+    /// eigenvalue multiplicity.
+    #[arg(long, default_value_t = 0, hide = true)]
+    block: usize,
+    /// Seed of the random start block.
+    #[arg(long, default_value_t = 0x5eed_f00d, hide = true)]
+    seed: u64,
+    /// Print solver statistics (JSON) on stderr.
+    #[arg(long)]
+    stats: bool,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn main() {
+    let args = Args::parse();
+    run(TOOL, || body(&args))
+}
+
+fn body(args: &Args) -> Result<()> {
+    args.common.init();
+    let out = args.output.as_deref();
+    check_binary_stdout(out)?;
+    if !(args.tol > 0.0 && args.tol < 1.0) {
+        return Err(FmError::usage(format!("--tol {} must be in (0, 1)", args.tol)));
+    }
+    if args.k == 0 {
+        return Err(FmError::usage("-k must be at least 1"));
+    }
+    let name = display_name(&args.input);
+    let quiet = args.common.quiet;
+    let bytes = read_bytes(&args.input)?;
+    let (lap, mesh) = if fmcore::array_io::is_npz(&bytes) {
+        if args.mass.is_some() {
+            return Err(FmError::usage("--mass applies to mesh inputs only (the Laplacian .npz carries its mass)"));
+        }
+        let (lap, mesh) = laplacian_from_npz(bytes).map_err(|e| e.context(name))?;
+        (lap, mesh)
+    } else {
+        let kind: MassKind = args.mass.as_deref().unwrap_or("barycentric").parse()?;
+        let mesh = fmcore::mesh_io::read_mesh(&bytes, &args.input).map_err(|e| e.context(name))?;
+        drop(bytes);
+        let (mesh, warnings) = clean_mesh(&mesh);
+        for w in &warnings {
+            warn(TOOL, quiet, &format!("{name}: {w}"));
+        }
+        let lap = laplacian(&mesh, kind).map_err(|e| e.context(name))?;
+        if lap.info.degenerate_faces > 0 {
+            warn(TOOL, quiet, &format!("{name}: {} zero-area faces add nothing to W and M", lap.info.degenerate_faces));
+        }
+        (lap, Some(mesh))
+    };
+    if let Some(m) = &mesh {
+        if m.n_vertices() != lap.stiffness.nrows() {
+            return Err(FmError::input(format!(
+                "{name}: the stored mesh has {} vertices but W has {} rows",
+                m.n_vertices(),
+                lap.stiffness.nrows()
+            )));
+        }
+    }
+    if lap.info.zero_mass_vertices > 0 {
+        warn(
+            TOOL,
+            quiet,
+            &format!(
+                "{name}: {} vertices with zero mass (isolated) are left out of the eigenproblem (their eigenvector entries are 0)",
+                lap.info.zero_mass_vertices
+            ),
+        );
+    }
+    let mut opts = EigsOptions::new(args.k);
+    opts.tol = args.tol;
+    opts.block = args.block;
+    opts.seed = args.seed;
+    opts.par_solve = faer::get_global_parallelism();
+    let progress = Progress::new(TOOL, quiet);
+    let eig = laplacian_eigs(&lap, &opts, &mut |msg| progress.update(msg)).map_err(|e| e.context(name))?;
+    progress.done();
+    if args.stats {
+        eprintln!("{TOOL}: stats {:?}", eig.stats);
+    }
+    let spec = Spectrum { evals: eig.evals, evecs: eig.evecs, mass: lap.mass.lumped(), mesh };
+    write_output(out, &spec.to_npz()?)
+}

@@ -4,8 +4,8 @@
 
 use clap::Parser;
 use faer::{Mat, MatRef};
-use fmcore::array_io::{is_npz, npy_f64, npy_i64, npy_mat};
-use fmcore::error::{FmError, Result};
+use fmcore::array_io::{is_npz, npy_f64, npy_i64, npy_mat, NpzIn};
+use fmcore::error::{check_finite, FmError, Result};
 use fmcore::formats::Spectrum;
 use fmcore::transfer::{self as tr, InvertMethod};
 use fmcore::Mesh;
@@ -113,7 +113,12 @@ struct Shape {
 fn read_shape(path: &str, allow_mesh: bool) -> Result<Shape> {
     let name = display_name(path).to_string();
     let bytes = read_bytes(path)?;
-    if is_npz(&bytes) || !allow_mesh {
+    if is_npz(&bytes) && allow_mesh {
+        // Point-map mode needs only the vertex count (from `mass`) and the stored mesh: the
+        // eigenvectors, the bulk of the file, are not parsed.
+        let (n, mesh) = spectrum_size_and_mesh(bytes).map_err(|e| e.context(&name))?;
+        Ok(Shape { name, spectrum: None, mesh, n })
+    } else if is_npz(&bytes) || !allow_mesh {
         let s = Spectrum::from_npz(bytes).map_err(|e| e.context(&name))?;
         let n = s.n();
         let mesh = s.mesh.clone();
@@ -122,6 +127,29 @@ fn read_shape(path: &str, allow_mesh: bool) -> Result<Shape> {
         let m = fmcore::mesh_io::read_mesh(&bytes, path).map_err(|e| e.context(&name))?;
         Ok(Shape { name, spectrum: None, n: m.n_vertices(), mesh: Some(m) })
     }
+}
+
+/// The vertex count (length of `mass`) and the stored mesh of a spectrum `.npz`.
+fn spectrum_size_and_mesh(bytes: Vec<u8>) -> Result<(usize, Option<Mesh>)> {
+    let mut z = NpzIn::from_bytes(bytes)?;
+    if !z.has("mass") {
+        return Err(FmError::input("not an fm-eigs spectrum (no 'mass' array)"));
+    }
+    let n = z.req_f64("mass")?.into_vec1("mass")?.len();
+    let mesh = match (z.f64("vertices")?, z.i64("faces")?) {
+        (Some(v), Some(f)) => {
+            if v.ndim() != 2 || v.shape[1] != 3 || f.ndim() != 2 || f.shape[1] != 3 {
+                return Err(FmError::input("'vertices' and 'faces' must be (n, 3) and (m, 3)"));
+            }
+            check_finite(&v.data, "vertices")?;
+            if v.shape[0] != n {
+                return Err(FmError::input(format!("vertices has {} rows but mass has {n} values", v.shape[0])));
+            }
+            Some(Mesh::from_flat(&v.data, &f.data)?)
+        }
+        _ => None,
+    };
+    Ok((n, mesh))
 }
 
 /// The mesh to colour: `--meshX` if given, else the one stored in the spectrum.

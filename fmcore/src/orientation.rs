@@ -1,0 +1,208 @@
+//! Orientation-preserving operators (Ren, Poulenard, Wonka, Ovsjanikov 2018, "Continuous and
+//! orientation-preserving correspondences via functional maps", section 4), as pyFM 1.3.1's
+//! `TriMesh.gradient` + `geometry.get_orientation_op` + `FunctionalMapping._compute_orientation_op`.
+//!
+//! For a function f, the operator `g -> <n x grad f, grad g>` (per vertex: the area-weighted mean
+//! over the adjacent faces, pyFM's `inv_area @ W`). In the reduced basis (pyFM: `Phi^T A O Phi`
+//! with `A` the lumped mass, whose inverse inside O cancels):
+//!
+//! `O(f)[i, k] = sum_faces (A_t / 3) (sum_{v in t} phi_i(v)) <n_t x grad_t f, grad_t phi_k>`.
+//!
+//! Per face t = (v1, v2, v3), with unit normal `n = (v2-v1) x (v3-v1) / |.|` and area A:
+//! `grad_t f = (f2 - f1) n x (v1 - v3) / 2A + (f3 - f1) n x (v2 - v1) / 2A` (pyFM's grad_f).
+//! Degenerate faces (zero area) contribute nothing (pyFM would produce NaN).
+
+use crate::mesh::{cross, dot, norm, sub, Mesh};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef};
+
+/// Per-face quantities reused for every function.
+pub struct FaceGeometry {
+    /// Unit normal, zero for degenerate faces.
+    pub normal: Vec<[f64; 3]>,
+    /// `n x (v1 - v3) / 2A` and `n x (v2 - v1) / 2A`: gradients of the barycentric coordinates
+    /// of the second and third vertex (pyFM's grad2, grad3).
+    pub g2: Vec<[f64; 3]>,
+    pub g3: Vec<[f64; 3]>,
+    /// `(A/3) * grad of the barycentric coordinate of vertex u` for u = 1, 2, 3: (A/3) grad g
+    /// = sum_u g_u bw[u] (pyFM's Jc_u / 3, since Jc_u = A * grad lambda_u).
+    pub bw: Vec<[[f64; 3]; 3]>,
+}
+
+impl FaceGeometry {
+    pub fn new(mesh: &Mesh) -> Self {
+        let m = mesh.n_faces();
+        let (mut normal, mut g2, mut g3, mut bw) =
+            (Vec::with_capacity(m), Vec::with_capacity(m), Vec::with_capacity(m), Vec::with_capacity(m));
+        for f in 0..m {
+            let [a, b, c] = mesh.faces[f];
+            let (v1, v2, v3) = (mesh.vertices[a], mesh.vertices[b], mesh.vertices[c]);
+            let cr = cross(sub(v2, v1), sub(v3, v1));
+            let l = norm(cr);
+            if !(l > 0.0) || !l.is_finite() {
+                normal.push([0.0; 3]);
+                g2.push([0.0; 3]);
+                g3.push([0.0; 3]);
+                bw.push([[0.0; 3]; 3]);
+                continue;
+            }
+            let n = [cr[0] / l, cr[1] / l, cr[2] / l];
+            let area = 0.5 * l;
+            let s = 1.0 / (2.0 * area);
+            let e2 = cross(n, sub(v1, v3));
+            let e3 = cross(n, sub(v2, v1));
+            let e1 = cross(n, sub(v3, v2));
+            normal.push(n);
+            g2.push([e2[0] * s, e2[1] * s, e2[2] * s]);
+            g3.push([e3[0] * s, e3[1] * s, e3[2] * s]);
+            // Jc_u / 3 = n x edge / 6.
+            let t = 1.0 / 6.0;
+            bw.push([[e1[0] * t, e1[1] * t, e1[2] * t], [e2[0] * t, e2[1] * t, e2[2] * t], [e3[0] * t, e3[1] * t, e3[2] * t]]);
+        }
+        FaceGeometry { normal, g2, g3, bw }
+    }
+}
+
+/// Per-face gradient of a vertex function (pyFM's non-symmetric `grad_f`), (m, 3).
+pub fn face_gradient(mesh: &Mesh, geo: &FaceGeometry, f: &[f64]) -> Vec<[f64; 3]> {
+    mesh.faces
+        .iter()
+        .enumerate()
+        .map(|(t, &[a, b, c])| {
+            let (d2, d3) = (f[b] - f[a], f[c] - f[a]);
+            let (u, v) = (geo.g2[t], geo.g3[t]);
+            [d2 * u[0] + d3 * v[0], d2 * u[1] + d3 * v[1], d2 * u[2] + d3 * v[2]]
+        })
+        .collect()
+}
+
+/// Reduced orientation operators `O(w_j) = Phi^T W(w_j) Phi` (k x k) for the columns w_j of `ws`
+/// (n x r), on the basis `phi` (n x k). `sign = -1` gives orientation-reversing operators.
+pub fn reduced_orientation_ops(mesh: &Mesh, phi: MatRef<'_, f64>, ws: MatRef<'_, f64>, sign: f64) -> Vec<Mat<f64>> {
+    let (n, k, r) = (phi.nrows(), phi.ncols(), ws.ncols());
+    let geo = FaceGeometry::new(mesh);
+    // Rotated gradients rot_j(t) = n_t x grad_t w_j, then the per-face weights
+    // s_{j,t,u} = <bw[u], rot_j(t)>: (W(w_j) g)_v = sum_{t ∋ v} sum_u s_{j,t,u} g(t_u).
+    // Z = [W(w_1) Phi | ... | W(w_r) Phi] (n x r k), built face by face.
+    let mut z = Mat::<f64>::zeros(n, r * k);
+    let mut s = vec![[0.0f64; 3]; r];
+    let wcols: Vec<Vec<f64>> = (0..r).map(|j| (0..n).map(|i| ws[(i, j)]).collect()).collect();
+    let grads: Vec<Vec<[f64; 3]>> = wcols.iter().map(|w| face_gradient(mesh, &geo, w)).collect();
+    let mut t_row = vec![0.0; k];
+    for (t, &[a, b, c]) in mesh.faces.iter().enumerate() {
+        let nt = geo.normal[t];
+        for j in 0..r {
+            let rot = cross(nt, grads[j][t]);
+            let bw = &geo.bw[t];
+            s[j] = [dot(bw[0], rot), dot(bw[1], rot), dot(bw[2], rot)];
+        }
+        for j in 0..r {
+            let [s0, s1, s2] = s[j];
+            if s0 == 0.0 && s1 == 0.0 && s2 == 0.0 {
+                continue;
+            }
+            for kk in 0..k {
+                t_row[kk] = s0 * phi[(a, kk)] + s1 * phi[(b, kk)] + s2 * phi[(c, kk)];
+            }
+            for kk in 0..k {
+                let col = j * k + kk;
+                let v = t_row[kk];
+                z[(a, col)] += v;
+                z[(b, col)] += v;
+                z[(c, col)] += v;
+            }
+        }
+    }
+    let mut all = Mat::<f64>::zeros(k, r * k);
+    matmul(all.as_mut(), Accum::Replace, phi.transpose(), z.as_ref(), sign, faer::get_global_parallelism());
+    (0..r).map(|j| all.as_ref().subcols(j * k, k).to_owned()).collect()
+}
+
+/// The full (n x n) operator of pyFM's `get_orientation_op` applied to g, for tests:
+/// `(O g)_v = (1 / area_v) sum_{t ∋ v} (A_t / 3) <n_t x grad_t f, grad_t g>`.
+pub fn apply_orientation_op(mesh: &Mesh, vertex_area: &[f64], f: &[f64], g: &[f64]) -> Vec<f64> {
+    let geo = FaceGeometry::new(mesh);
+    let gf = face_gradient(mesh, &geo, f);
+    let mut out = vec![0.0; mesh.n_vertices()];
+    for (t, &[a, b, c]) in mesh.faces.iter().enumerate() {
+        let rot = cross(geo.normal[t], gf[t]);
+        let bw = &geo.bw[t];
+        let v = dot(bw[0], rot) * g[a] + dot(bw[1], rot) * g[b] + dot(bw[2], rot) * g[c];
+        out[a] += v;
+        out[b] += v;
+        out[c] += v;
+    }
+    out.iter_mut().zip(vertex_area).for_each(|(o, &m)| *o /= m);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A flat grid in the z=0 plane (normals +z).
+    fn grid(nx: usize, ny: usize) -> Mesh {
+        let mut v = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                v.push([i as f64 * 0.1, j as f64 * 0.13, 0.0]);
+            }
+        }
+        let mut f = Vec::new();
+        for j in 0..ny - 1 {
+            for i in 0..nx - 1 {
+                let a = j * nx + i;
+                f.push([a, a + 1, a + nx + 1]);
+                f.push([a, a + nx + 1, a + nx]);
+            }
+        }
+        Mesh::new(v, f)
+    }
+
+    #[test]
+    fn gradient_and_operator_on_linear_functions() {
+        let m = grid(6, 5);
+        let geo = FaceGeometry::new(&m);
+        let fx: Vec<f64> = m.vertices.iter().map(|p| 2.0 * p[0] - 3.0 * p[1]).collect();
+        for g in face_gradient(&m, &geo, &fx) {
+            assert!((g[0] - 2.0).abs() < 1e-12 && (g[1] + 3.0).abs() < 1e-12 && g[2].abs() < 1e-12);
+        }
+        // f = x, g = y: n x grad f = z x x = y, <y, grad y> = 1 everywhere, so O g = 1 with the
+        // lumped areas; and O f = 0 (<n x grad f, grad f> = 0).
+        let f: Vec<f64> = m.vertices.iter().map(|p| p[0]).collect();
+        let g: Vec<f64> = m.vertices.iter().map(|p| p[1]).collect();
+        let mut area = vec![0.0; m.n_vertices()];
+        for (t, a) in m.face_areas().iter().enumerate() {
+            for &v in &m.faces[t] {
+                area[v] += a / 3.0;
+            }
+        }
+        for v in apply_orientation_op(&m, &area, &f, &g) {
+            assert!((v - 1.0).abs() < 1e-10, "{v}");
+        }
+        for v in apply_orientation_op(&m, &area, &f, &f) {
+            assert!(v.abs() < 1e-10);
+        }
+    }
+
+    #[test]
+    fn reduced_ops_equal_projection_of_full_operator() {
+        let m = grid(5, 4);
+        let n = m.n_vertices();
+        let phi = Mat::from_fn(n, 3, |i, k| ((i * (k + 2)) as f64 * 0.37).sin());
+        let ws = Mat::from_fn(n, 2, |i, j| ((i + 3 * j) as f64 * 0.21).cos());
+        let ops = reduced_orientation_ops(&m, phi.as_ref(), ws.as_ref(), 1.0);
+        let area = vec![1.0; n]; // unit areas: Phi^T diag(area) O Phi = Phi^T W Phi
+        for j in 0..2 {
+            let w: Vec<f64> = (0..n).map(|i| ws[(i, j)]).collect();
+            for k in 0..3 {
+                let pk: Vec<f64> = (0..n).map(|i| phi[(i, k)]).collect();
+                let og = apply_orientation_op(&m, &area, &w, &pk);
+                for i in 0..3 {
+                    let v: f64 = (0..n).map(|x| phi[(x, i)] * og[x]).sum();
+                    assert!((ops[j][(i, k)] - v).abs() < 1e-12);
+                }
+            }
+        }
+    }
+}

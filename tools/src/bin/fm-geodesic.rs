@@ -1,0 +1,120 @@
+//! fm-geodesic: geodesic distances on a mesh by the heat method (Crane et al. 2013).
+use clap::Parser;
+use fmcore::error::{FmError, Result};
+use fmcore::geodesic::HeatGeodesic;
+use fmtools::{check_binary_stdout, display_name, read_index_vec, read_mesh, run, warn, write_output, CommonArgs};
+
+const TOOL: &str = "fm-geodesic";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = TOOL,
+    about = "Geodesic distances from source vertices (heat method on the cotangent Laplacian)",
+    after_help = "Output: an (n, s) .npy matrix, column j = distances from sources[j] to every vertex \
+(0 at the source, +inf on other connected components); with --all, the (n, n) matrix D[i, j] = d(j -> i).\n\
+Accuracy: about 1% mean relative error on smooth meshes (heat time t = h^2, h the mean edge length).\n\n\
+Examples:\n  fm-geodesic shape.off --sources idx.npy -o D.npy\n  fm-geodesic shape.off --all --f32 -o D.npy"
+)]
+struct Args {
+    /// Mesh (OFF, OBJ, PLY; - for stdin)
+    mesh: String,
+    /// Source vertex indices (.npy int or text, 0-based)
+    #[arg(long, conflicts_with = "all", required_unless_present = "all")]
+    sources: Option<String>,
+    /// All vertices as sources: the full (n, n) matrix (n^2 * 8 bytes, or 4 with --f32)
+    #[arg(long)]
+    all: bool,
+    /// Write float32 instead of float64
+    #[arg(long)]
+    f32: bool,
+    /// Sources solved together (columns per multi-right-hand-side solve)
+    #[arg(long, default_value_t = 32)]
+    batch: usize,
+    /// Output .npy (default stdout)
+    #[arg(short, long)]
+    output: Option<String>,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+/// `.npy` v1.0 header (little-endian, Fortran order).
+fn npy_header(descr: &str, shape: (usize, usize)) -> Vec<u8> {
+    let dict = format!("{{'descr': '{descr}', 'fortran_order': True, 'shape': ({}, {}), }}", shape.0, shape.1);
+    let unpadded = 10 + dict.len() + 1;
+    let pad = (64 - unpadded % 64) % 64;
+    let hlen = dict.len() + pad + 1;
+    let mut out = Vec::with_capacity(10 + hlen);
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(hlen as u16).to_le_bytes());
+    out.extend_from_slice(dict.as_bytes());
+    out.extend(std::iter::repeat_n(b' ', pad));
+    out.push(b'\n');
+    out
+}
+
+fn main() {
+    let args = Args::parse();
+    args.common.init();
+    run(TOOL, || {
+        check_binary_stdout(args.output.as_deref())?;
+        if args.batch == 0 {
+            return Err(FmError::usage("--batch must be at least 1"));
+        }
+        let mesh = read_mesh(&args.mesh)?;
+        let name = display_name(&args.mesh);
+        let n = mesh.n_vertices();
+        let sources: Vec<usize> = if args.all {
+            let bytes = n as f64 * n as f64 * if args.f32 { 4.0 } else { 8.0 };
+            if bytes > 2e9 {
+                warn(TOOL, args.common.quiet, &format!("--all on {n} vertices writes {:.1} GB", bytes / 1e9));
+            }
+            (0..n).collect()
+        } else {
+            let p = args.sources.as_deref().unwrap();
+            let raw = read_index_vec(p)?;
+            if raw.is_empty() {
+                return Err(FmError::input(format!("{}: no source indices", display_name(p))));
+            }
+            raw.iter()
+                .enumerate()
+                .map(|(k, &i)| {
+                    if i < 0 || i as usize >= n {
+                        Err(FmError::input(format!(
+                            "{}: source {k} is vertex {i}, out of range ({name} has {n} vertices)",
+                            display_name(p)
+                        )))
+                    } else {
+                        Ok(i as usize)
+                    }
+                })
+                .collect::<Result<_>>()?
+        };
+        let mut hg = HeatGeodesic::new(&mesh).map_err(|e| e.context(name))?;
+        hg.batch = args.batch;
+        if hg.n_components() > 1 {
+            warn(
+                TOOL,
+                args.common.quiet,
+                &format!("{name} has {} connected components: distances between them are +inf", hg.n_components()),
+            );
+        }
+        let s = sources.len();
+        let mut out = npy_header(if args.f32 { "<f4" } else { "<f8" }, (n, s));
+        out.reserve(n * s * if args.f32 { 4 } else { 8 });
+        // Column blocks, so --all never holds more than one block of f64 besides the output.
+        let block = (args.batch * 8).max(1);
+        for chunk in sources.chunks(block) {
+            let d = hg.distances(chunk);
+            for j in 0..chunk.len() {
+                for &v in d.col_as_slice(j) {
+                    if args.f32 {
+                        out.extend_from_slice(&(v as f32).to_le_bytes());
+                    } else {
+                        out.extend_from_slice(&v.to_le_bytes());
+                    }
+                }
+            }
+        }
+        write_output(args.output.as_deref(), &out)
+    });
+}
