@@ -23,6 +23,8 @@ K_EIGS ?= 100
 N_DESCR ?= 100
 K_SOLVE ?= 50
 K_FINAL ?= 100
+# Orientation term of fm-solve / pyFM fit (pyFM's default 0).
+W_ORIENT ?= 0
 BENCH_BIN ?= $(BIN)
 BD := out/bench/$(DATASET)
 DD := $(SHARED)/$(DATASET)
@@ -32,6 +34,9 @@ PYFM_ENV := env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE
 # The pair list is computed only when a bench goal is asked for.
 ifneq ($(filter bench bench-pairs,$(MAKECMDGOALS)),)
 BENCH_PAIRS := $(shell $(PY) scripts/bench_pairs.py $(SHARED) $(DATASET) $(PAIRS))
+ifneq ($(.SHELLSTATUS),0)
+$(error bench: no pair list for DATASET=$(DATASET))
+endif
 endif
 
 pair_first = $(word 1,$(subst __, ,$(1)))
@@ -80,7 +85,7 @@ $(BD)/pair/%/C0.npy: $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(ca
                      $(BD)/shape/$$(call pair_first,$$*).wks.npy $(BD)/shape/$$(call pair_second,$$*).wks.npy
 	@mkdir -p $(@D)
 	$(TIMED) $(@D)/solve.time $(BENCH_BIN)/fm-solve -q $(word 1,$^) $(word 2,$^) --descr1 $(word 3,$^) --descr2 $(word 4,$^) \
-	    -k $(K_SOLVE) -o $@
+	    -k $(K_SOLVE) --w-orient $(W_ORIENT) -o $@
 $(BD)/pair/%/C.npy: $(BD)/pair/%/C0.npy $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz
 	$(TIMED) $(@D)/zoomout.time $(BENCH_BIN)/fm-zoomout -q $(word 2,$^) $(word 3,$^) $< --k-final $(K_FINAL) -o $@
 $(BD)/pair/%/p2p.npy: $(BD)/pair/%/C.npy $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz
@@ -93,10 +98,10 @@ $(BD)/pair/%/report.json: $(BD)/pair/%/p2p.npy
 $(BD)/pair/%/pyfm_p2p.npy: $(DD)/$$(call pair_first,$$*).off $(DD)/$$(call pair_second,$$*).off scripts/pyfm_pipeline.py
 	@mkdir -p $(@D)
 	$(PYFM_ENV) OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) scripts/pyfm_pipeline.py $(word 1,$^) $(word 2,$^) \
-	    --k-eigs $(K_EIGS) --n-descr $(N_DESCR) --k-solve $(K_SOLVE) --k-final $(K_FINAL) \
+	    --k-eigs $(K_EIGS) --n-descr $(N_DESCR) --k-solve $(K_SOLVE) --k-final $(K_FINAL) --w-orient $(W_ORIENT) \
 	    --p2p $(@D)/pyfm_p2p_pinned.npy --times $(@D)/pyfm_pinned.json
 	$(PYFM_ENV) -u OPENBLAS_NUM_THREADS -u OMP_NUM_THREADS $(PY) scripts/pyfm_pipeline.py $(word 1,$^) $(word 2,$^) \
-	    --k-eigs $(K_EIGS) --n-descr $(N_DESCR) --k-solve $(K_SOLVE) --k-final $(K_FINAL) \
+	    --k-eigs $(K_EIGS) --n-descr $(N_DESCR) --k-solve $(K_SOLVE) --k-final $(K_FINAL) --w-orient $(W_ORIENT) \
 	    --p2p $@ --times $(@D)/pyfm_unpinned.json
 $(BD)/pair/%/pyfm_report.json: $(BD)/pair/%/pyfm_p2p.npy
 	$(BENCH_BIN)/fm-eval -q $(DD)/$(call pair_first,$*).off $< --gt $(call gt_args,$*) --label pyFM -o $@

@@ -161,7 +161,7 @@ def main():
         pt = s.get("pyfm_time_per_pair", {}).get("total")
         sp = s.get("speedup", {}).get("total")
         lines.append(f"| {s['dataset']} | {s['n_pairs']} | {100 * s['error']:.3f} | {fmt(None if pe is None else 100 * pe)} | "
-                     f"{s['time_per_pair']['total']:.2f} | {fmt(pt, 2)} | {fmt(sp, 1)}x |")
+                     f"{s['time_per_pair']['total']:.2f} | {fmt(pt, 2)} | {fmt(sp, 1)}{'x' if sp else ''} |")
     (top / "summary.md").write_text("\n".join(lines) + "\n")
 
 

@@ -2,12 +2,13 @@
 # `make demo`: the whole functional-map pipeline on the FAUST_r pair bundled in the repo
 # (data/faust_r/tr_reg_000 = shape 1, tr_reg_001 = shape 2), with pyFM-like parameters:
 #   fm-laplace (cotan W, lumped mass) -> fm-eigs (K_EIGS=100 eigenpairs) -> fm-descriptors
-#   (N_DESCR=100 WKS from the 100 eigenpairs) -> fm-solve (K_SOLVE=50, pyFM's default weights)
+#   (N_DESCR=100 WKS from the 100 eigenpairs) -> fm-solve (K_SOLVE=50, pyFM's default weights,
+#   so no orientation term: W_ORIENT=0)
 #   -> fm-zoomout (to K_FINAL=100, step 1) -> fm-p2p (p2p_21 from the final map)
 #   -> fm-eval (geodesic error on shape 1 against the .vts ground truth).
 # Prints the time of each stage and the mean geodesic error (x100). Needs only the repo.
 # Environment: OUT (output folder, default out/demo), BIN (default target/release), K_EIGS,
-# N_DESCR, K_SOLVE, K_FINAL.
+# N_DESCR, K_SOLVE, K_FINAL, W_ORIENT.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${BIN:-target/release}
@@ -19,6 +20,7 @@ K_EIGS=${K_EIGS:-100}
 N_DESCR=${N_DESCR:-100}
 K_SOLVE=${K_SOLVE:-50}
 K_FINAL=${K_FINAL:-100}
+W_ORIENT=${W_ORIENT:-0}
 T=scripts/timed.sh
 
 for t in fm-laplace fm-eigs fm-descriptors fm-solve fm-zoomout fm-p2p fm-eval; do
@@ -39,19 +41,22 @@ for s in $A $B; do run laplace "$BIN/fm-laplace" -q "$D/$s.off" -o "$OUT/$s.L.np
 for s in $A $B; do run eigs "$BIN/fm-eigs" -q "$OUT/$s.L.npz" -k "$K_EIGS" -o "$OUT/$s.S.npz"; done
 for s in $A $B; do run wks "$BIN/fm-descriptors" -q "$OUT/$s.S.npz" --kind wks -n "$N_DESCR" --k "$K_EIGS" -o "$OUT/$s.wks.npy"; done
 run solve "$BIN/fm-solve" -q "$OUT/$A.S.npz" "$OUT/$B.S.npz" --descr1 "$OUT/$A.wks.npy" --descr2 "$OUT/$B.wks.npy" \
-    -k "$K_SOLVE" -o "$OUT/C12_$K_SOLVE.npy"
+    -k "$K_SOLVE" --w-orient "$W_ORIENT" -o "$OUT/C12_$K_SOLVE.npy"
 run zoomout "$BIN/fm-zoomout" -q "$OUT/$A.S.npz" "$OUT/$B.S.npz" "$OUT/C12_$K_SOLVE.npy" --k-final "$K_FINAL" -o "$OUT/C12.npy"
 run p2p "$BIN/fm-p2p" -q "$OUT/$A.S.npz" "$OUT/$B.S.npz" "$OUT/C12.npy" -o "$OUT/p2p_21.npy"
 run eval "$BIN/fm-eval" -q "$D/$A.off" "$OUT/p2p_21.npy" --gt "$D/corres/$A.vts" "$D/corres/$B.vts" \
     --label "fmtools $A<-$B" -o "$OUT/report.json" --plot "$OUT/curve.png"
 
-python3 - "$OUT" <<'PY'
+python3 - "$OUT" "$K_EIGS" "$N_DESCR" "$K_SOLVE" "$K_FINAL" "$W_ORIENT" <<'PY'
 import glob, json, os, sys
 out = sys.argv[1]
+ke, nd, ks, kf, wo = sys.argv[2:7]
 stages = ["laplace", "eigs", "wks", "solve", "zoomout", "p2p", "eval"]
 t = {s: sum(float(open(f).read()) for f in glob.glob(os.path.join(out, s + ".*.time"))) for s in stages}
 rep = json.load(open(os.path.join(out, "report.json")))
 print(f"fmtools demo: data/faust_r tr_reg_000 (shape 1) <- tr_reg_001 (shape 2), {rep['n_pairs']} ground-truth pairs")
+print(f"  parameters: {ke} eigenpairs, {nd} WKS, solve k={ks} (w_orient {wo}), ZoomOut {ks} -> {kf} step 1")
+print(f"  (pyFM: preprocess(n_descr={nd}, k_process={ke}, k_descr={ke}); fit(K=({ks},{ks}), w_orient={wo}); zoomout_refine(nit={int(kf) - int(ks)}, step=1))")
 for s in stages:
     print(f"  {s:<8} {t[s]:8.3f} s")
 pipe = sum(t[s] for s in stages if s != "eval")

@@ -13,7 +13,7 @@ BLAS threads are what the environment says (run it once with OPENBLAS_NUM_THREAD
 OMP_NUM_THREADS=1 and once without; the benchmark quotes the faster).
 
 Usage: pyfm_pipeline.py MESH1 MESH2 --p2p P21.npy --times T.json [--k-eigs 100] [--n-descr 100]
-       [--k-solve 50] [--k-final 100]
+       [--k-solve 50] [--k-final 100] [--w-orient 0]
 """
 import argparse
 import json
@@ -35,6 +35,7 @@ def main():
     ap.add_argument("--n-descr", type=int, default=100)
     ap.add_argument("--k-solve", type=int, default=50)
     ap.add_argument("--k-final", type=int, default=100)
+    ap.add_argument("--w-orient", type=float, default=0.0, help="fit's orientation weight (pyFM default 0)")
     a = ap.parse_args()
     if not (0 < a.k_solve <= a.k_final <= a.k_eigs):
         sys.exit("pyfm_pipeline.py: need 0 < k-solve <= k-final <= k-eigs")
@@ -71,7 +72,7 @@ def main():
     stage("eigs", eigs)
     model = FunctionalMapping(m1, m2)
     stage("wks", lambda: model.compute_spectral_descriptors(n_descr=a.n_descr, descr_type="WKS", k_descr=a.k_eigs))
-    stage("solve", lambda: model.fit(K=(a.k_solve, a.k_solve)))
+    stage("solve", lambda: model.fit(K=(a.k_solve, a.k_solve), w_orient=a.w_orient))
     fm = model.FM_12
     if a.k_final > a.k_solve:
         fm = stage("zoomout", lambda: model.zoomout_refine(fm, nit=a.k_final - a.k_solve, step=1))
@@ -86,7 +87,7 @@ def main():
         "blas": blas,
         "mesh1": a.mesh1,
         "mesh2": a.mesh2,
-        "params": {"k_eigs": a.k_eigs, "n_descr": a.n_descr, "k_solve": a.k_solve, "k_final": a.k_final},
+        "params": {"k_eigs": a.k_eigs, "n_descr": a.n_descr, "k_solve": a.k_solve, "k_final": a.k_final, "w_orient": a.w_orient},
         "times": times,
     }
     with open(a.times, "w") as f:

@@ -236,3 +236,21 @@ fn fm_eigs_bad_input_and_pipe() {
     assert!(s.evals[0].abs() < 1e-8, "first eigenvalue {}", s.evals[0]);
     assert!(s.evals.windows(2).all(|w| w[0] <= w[1]));
 }
+
+/// Binary output to a terminal is refused (usage error); the JSON report is fine. Needs
+/// util-linux `script` to provide a pseudo-terminal; skipped without it.
+#[test]
+fn refuses_binary_on_a_terminal() {
+    if Command::new("script").arg("--version").output().is_err() {
+        eprintln!("no `script`: skipped");
+        return;
+    }
+    let o = Command::new("script").args(["-qec", &format!("'{LAPLACE}' '{MESH0}'"), "/dev/null"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("fm-laplace: refusing to write binary output to a terminal"), "{text}");
+    assert!(!text.contains("PK"), "no binary written");
+    let o = Command::new("script").args(["-qec", &format!("'{LAPLACE}' --check '{MESH0}'"), "/dev/null"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("\"euler_characteristic\": 2"));
+}

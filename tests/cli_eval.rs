@@ -180,6 +180,7 @@ fn bad_inputs_fail_with_one_line() {
     fails_with(&[m, p, "--gt", zero.to_str().unwrap(), g], "line 2: index 0 is not 1-based");
     let big = write_txt(&d, "big.vts", &[1, 2, 64]);
     fails_with(&[m, p, "--gt", big.to_str().unwrap(), g], "first .vts line 3: index 64 out of range for mesh 1 with 63 vertices");
+    fails_with(&[m, p, "--gt", g, big.to_str().unwrap()], "second .vts line 3: index 64 out of range for the map with 63 entries");
     let two = write_txt(&d, "two.vts", &[1, 2]);
     fails_with(&[m, p, "--gt", g, two.to_str().unwrap()], "different lengths");
     // Mesh that does not match the map: map values beyond mesh 1, identity with different sizes.

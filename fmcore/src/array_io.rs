@@ -45,7 +45,20 @@ impl Array<f64> {
     /// The array as a column-major faer matrix (1-D arrays become one column).
     pub fn to_mat(&self, what: &str) -> Result<Mat<f64>> {
         let (r, c) = self.dims2(what)?;
-        Ok(Mat::from_fn(r, c, |i, j| self.data[i * c + j]))
+        // Blocked copy from row-major data into the column-major matrix.
+        let mut m = Mat::<f64>::zeros(r, c);
+        const B: usize = 32;
+        for jb in (0..c).step_by(B) {
+            for ib in (0..r).step_by(B) {
+                for j in jb..(jb + B).min(c) {
+                    let col = m.col_as_slice_mut(j);
+                    for i in ib..(ib + B).min(r) {
+                        col[i] = self.data[i * c + j];
+                    }
+                }
+            }
+        }
+        Ok(m)
     }
 }
 
@@ -57,10 +70,26 @@ pub fn is_npz(bytes: &[u8]) -> bool {
 }
 
 fn c_order_from_fortran<T: Copy>(shape: &[usize], data: Vec<T>) -> Vec<T> {
-    if shape.len() < 2 {
+    if shape.len() < 2 || data.is_empty() {
         return data;
     }
-    // Fortran order: index = i0 + s0*(i1 + s1*(i2 ...)). Build the C-order vector.
+    if shape.len() == 2 {
+        // Fortran (r, c) is C-order (c, r): a blocked transpose.
+        let (r, c) = (shape[0], shape[1]);
+        let mut out = data.clone();
+        const B: usize = 32;
+        for jb in (0..c).step_by(B) {
+            for ib in (0..r).step_by(B) {
+                for j in jb..(jb + B).min(c) {
+                    for i in ib..(ib + B).min(r) {
+                        out[i * c + j] = data[j * r + i];
+                    }
+                }
+            }
+        }
+        return out;
+    }
+    // General n-d: Fortran index = i0 + s0*(i1 + s1*(i2 ...)).
     let n = data.len();
     let nd = shape.len();
     let mut out = Vec::with_capacity(n);
@@ -80,6 +109,31 @@ fn c_order_from_fortran<T: Copy>(shape: &[usize], data: Vec<T>) -> Vec<T> {
         }
     }
     out
+}
+
+/// Fast path for the common little-endian f8/i8 arrays: header parsed by npyz, data converted
+/// straight from the byte slice. None when the dtype is anything else.
+fn fast_le8<T: Copy>(bytes: &[u8], descr: &str, conv: fn([u8; 8]) -> T) -> Option<Result<Array<T>>> {
+    let f = npyz::NpyFile::new(Cursor::new(bytes)).ok()?;
+    let ok = matches!(f.dtype(), npyz::DType::Plain(ref ts) if ts.to_string() == descr);
+    if !ok {
+        return None;
+    }
+    let shape = npy_shape(&f);
+    let fortran = f.order() == npyz::Order::Fortran;
+    let start = f.into_inner().position() as usize;
+    let n: usize = shape.iter().product();
+    let body = &bytes[start..];
+    if body.len() < n * 8 {
+        return Some(Err(FmError::input(format!(
+            "truncated .npy data: {} of {} bytes present",
+            body.len(),
+            n * 8
+        ))));
+    }
+    let data: Vec<T> = body[..n * 8].chunks_exact(8).map(|c| conv(c.try_into().unwrap())).collect();
+    let data = if fortran { c_order_from_fortran(&shape, data) } else { data };
+    Some(Ok(Array::new(shape, data)))
 }
 
 fn open_npy<R: Read>(r: R) -> Result<npyz::NpyFile<R>> {
@@ -174,11 +228,17 @@ fn npyfile_f64_inner<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<f64>> {
 
 /// Read a `.npy` buffer as f64 (widening any integer or f4 dtype).
 pub fn read_npy_f64(bytes: &[u8]) -> Result<Array<f64>> {
+    if let Some(r) = fast_le8(bytes, "<f8", f64::from_le_bytes) {
+        return r;
+    }
     npyfile_f64(open_npy(Cursor::new(bytes))?)
 }
 
 /// Read a `.npy` buffer as i64 (integers of any width; floats only if every value is whole).
 pub fn read_npy_i64(bytes: &[u8]) -> Result<Array<i64>> {
+    if let Some(r) = fast_le8(bytes, "<i8", i64::from_le_bytes) {
+        return r;
+    }
     npyfile_i64(open_npy(Cursor::new(bytes))?)
 }
 
@@ -236,8 +296,8 @@ pub fn npy_mat(m: MatRef<'_, f64>) -> Vec<u8> {
     let mut out = npy_header("<f8", true, &[r, c]);
     out.reserve(r * c * 8);
     for j in 0..c {
-        for i in 0..r {
-            out.extend_from_slice(&m[(i, j)].to_le_bytes());
+        for v in m.col(j).iter() {
+            out.extend_from_slice(&v.to_le_bytes());
         }
     }
     out
@@ -266,18 +326,28 @@ impl NpzIn {
     pub fn has(&self, name: &str) -> bool {
         self.archive.array_names().any(|n| n == name)
     }
+    /// The raw `.npy` bytes of one entry (decompressed), or None when absent.
+    fn entry_bytes(&mut self, name: &str) -> Result<Option<Vec<u8>>> {
+        let fname = npyz::npz::file_name_from_array_name(name);
+        let mut f = match self.archive.zip_archive().by_name(&fname) {
+            Ok(f) => f,
+            Err(npyz::zip::result::ZipError::FileNotFound) => return Ok(None),
+            Err(e) => return Err(FmError::input(format!("array '{name}': {e}"))),
+        };
+        let mut buf = Vec::with_capacity(f.size() as usize);
+        f.read_to_end(&mut buf).map_err(|e| FmError::input(format!("array '{name}': {e}")))?;
+        Ok(Some(buf))
+    }
     pub fn f64(&mut self, name: &str) -> Result<Option<Array<f64>>> {
-        match self.archive.by_name(name) {
-            Ok(Some(f)) => npyfile_f64(f).map(Some).map_err(|e| e.context(format!("array '{name}'"))),
-            Ok(None) => Ok(None),
-            Err(e) => Err(FmError::input(format!("array '{name}': {e}"))),
+        match self.entry_bytes(name)? {
+            Some(b) => read_npy_f64(&b).map(Some).map_err(|e| e.context(format!("array '{name}'"))),
+            None => Ok(None),
         }
     }
     pub fn i64(&mut self, name: &str) -> Result<Option<Array<i64>>> {
-        match self.archive.by_name(name) {
-            Ok(Some(f)) => npyfile_i64(f).map(Some).map_err(|e| e.context(format!("array '{name}'"))),
-            Ok(None) => Ok(None),
-            Err(e) => Err(FmError::input(format!("array '{name}': {e}"))),
+        match self.entry_bytes(name)? {
+            Some(b) => read_npy_i64(&b).map(Some).map_err(|e| e.context(format!("array '{name}'"))),
+            None => Ok(None),
         }
     }
     pub fn req_f64(&mut self, name: &str) -> Result<Array<f64>> {

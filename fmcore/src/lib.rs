@@ -13,6 +13,7 @@ pub mod cholesky;
 pub mod eigs;
 pub mod error;
 pub mod eval;
+pub mod fmap_solve;
 pub mod formats;
 pub mod geodesic;
 pub mod knn;

@@ -42,6 +42,7 @@ pub fn sniff_format(bytes: &[u8]) -> Option<MeshFormat> {
         return Some(MeshFormat::Ply);
     }
     // First non-blank, non-comment line (looked for in the first 64 KiB only).
+    let bytes = bytes.strip_prefix(b"\xef\xbb\xbf").unwrap_or(bytes); // UTF-8 byte-order mark
     let head = &bytes[..bytes.len().min(1 << 16)];
     let head = String::from_utf8_lossy(head);
     let first = head.lines().map(strip_comment).find(|l| !l.trim().is_empty());
@@ -65,11 +66,16 @@ pub fn sniff_format(bytes: &[u8]) -> Option<MeshFormat> {
 }
 
 /// Read a mesh from bytes; the format comes from the extension of `name`, or is sniffed from
-/// the content when `name` is `-` or has no known extension. The result is validated
+/// the content when `name` is `-` or has no known extension. Content that starts with the PLY
+/// magic line or an OFF header is read as such whatever the extension says. The result is validated
 /// (non-empty, indices in range, finite coordinates).
 pub fn read_mesh(bytes: &[u8], name: &str) -> Result<Mesh> {
     let fmt = match format_from_name(name) {
-        Some(f) => f,
+        // A PLY magic line or an OFF header wins over a wrong extension.
+        Some(f) => match sniff_format(bytes) {
+            Some(s @ (MeshFormat::Ply | MeshFormat::Off)) => s,
+            _ => f,
+        },
         None => match sniff_format(bytes) {
             Some(f) => f,
             None => {
@@ -103,6 +109,7 @@ fn strip_comment(line: &str) -> &str {
 }
 
 fn as_text<'a>(bytes: &'a [u8], what: &str) -> Result<&'a str> {
+    let bytes = bytes.strip_prefix(b"\xef\xbb\xbf").unwrap_or(bytes); // UTF-8 byte-order mark
     std::str::from_utf8(bytes).map_err(|e| {
         let at = e.valid_up_to();
         let line = bytes[..at].iter().filter(|&&b| b == b'\n').count() + 1;
@@ -592,16 +599,18 @@ pub fn read_ply(bytes: &[u8]) -> Result<Mesh> {
         PlyFormat::Ascii => {
             let text = as_text(data, "ASCII PLY")?;
             let mut src = Ascii { lines: text.lines().enumerate(), cur: "".split_ascii_whitespace(), line: 0 };
-            read_ply_body(&elements, &mut src, Some(line_no))
+            read_ply_body(&elements, &mut src, Some(line_no), data.len())
         }
         PlyFormat::Le | PlyFormat::Be => {
             let mut src = Binary { data, pos: 0, big: format == PlyFormat::Be };
-            read_ply_body(&elements, &mut src, None)
+            read_ply_body(&elements, &mut src, None, data.len())
         }
     }
 }
 
-fn read_ply_body(elements: &[Element], src: &mut dyn PlySource, header_lines: Option<usize>) -> Result<Mesh> {
+fn read_ply_body(elements: &[Element], src: &mut dyn PlySource, header_lines: Option<usize>, data_len: usize) -> Result<Mesh> {
+    // Capacity hints never exceed what the data could hold (a header may claim absurd counts).
+    let cap = |count: usize| count.min(data_len / 2 + 1);
     let fix_line = |m: String| -> String {
         // ASCII line numbers are counted from the end of the header: make them file lines.
         match header_lines {
@@ -634,7 +643,7 @@ fn read_ply_body(elements: &[Element], src: &mut dyn PlySource, header_lines: Op
                 };
                 let (ix, iy, iz) = (find("x")?, find("y")?, find("z")?);
                 n_vertices_declared = Some(el.count);
-                vertices.reserve(el.count.min(1 << 24));
+                vertices.reserve(cap(el.count));
                 for i in 0..el.count {
                     let mut p = [0.0; 3];
                     for (k, prop) in el.props.iter().enumerate() {
@@ -663,7 +672,7 @@ fn read_ply_body(elements: &[Element], src: &mut dyn PlySource, header_lines: Op
                     .iter()
                     .position(|p| matches!(p, Prop::List { name, .. } if name == "vertex_indices" || name == "vertex_index"))
                     .ok_or_else(|| FmError::input("PLY face element has no 'vertex_indices' list property"))?;
-                faces.reserve(el.count.min(1 << 24));
+                faces.reserve(cap(el.count));
                 for i in 0..el.count {
                     for (j, prop) in el.props.iter().enumerate() {
                         match prop {
@@ -858,6 +867,10 @@ mod tests {
             let m2 = read_mesh(s.as_bytes(), "-").unwrap();
             assert_eq!(m2, m, "{h}");
         }
+        // CRLF line ends and a UTF-8 byte-order mark.
+        let crlf = format!("\u{feff}{}", cube_quads_off().replace('\n', "\r\n"));
+        assert_eq!(read_mesh(crlf.as_bytes(), "-").unwrap(), m);
+        assert_eq!(read_mesh(crlf.as_bytes(), "a.off").unwrap(), m);
     }
 
     #[test]
@@ -941,7 +954,10 @@ mod tests {
         assert_eq!(err(off.replace("4 4 5 6 7", "4 4 5 -6 7").as_bytes(), "a.off"), "line 14: face 1: vertex index '-6' is not a non-negative integer");
         assert_eq!(err(b"OFF\n0 0 0\n", "a.off"), "empty mesh (0 vertices, 0 faces)");
         assert_eq!(err(b"", "a.off"), "empty file (no OFF header)");
-        assert!(err(b"ply\nformat ascii 1.0\n", "a.off").starts_with("line 1: not an OFF file (header is 'ply'"));
+        assert!(err(b"plyx\nformat ascii 1.0\n", "a.off").starts_with("line 1: not an OFF file (header is 'plyx'"));
+        // A PLY (or OFF) with the wrong extension is read by its content.
+        assert_eq!(read_mesh(&write_ply(&tetra(), None), "a.off").unwrap(), tetra());
+        assert_eq!(read_mesh(&write_off(&tetra()), "a.obj").unwrap(), tetra());
         // PLY
         let m = tetra();
         let ply = write_ply(&m, None);
@@ -966,6 +982,96 @@ mod tests {
         assert_eq!(err(b"hello world\n", "a.xyz"), "unknown mesh format (expected .off, .obj or .ply)");
         assert_eq!(err(b"hello world\n", "-"), "unknown mesh format (expected .off, .obj or .ply)");
         assert!(err(b"PK\x03\x04....", "-").contains("looks like a NumPy"));
+    }
+
+    /// Random truncations and byte changes of valid files: errors, never panics; whatever is
+    /// accepted is a valid mesh the report and the Laplacian can handle.
+    #[test]
+    fn mutated_files_never_panic() {
+        let m = tetra();
+        let ascii_ply = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n\
+                         element face 2\nproperty list uchar int vertex_indices\nend_header\n\
+                         0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n4 0 1 2 3\n";
+        let files: Vec<(&str, Vec<u8>)> = vec![
+            ("a.off", cube_quads_off().as_bytes().to_vec()),
+            ("a.obj", write_obj(&m)),
+            ("a.ply", write_ply(&m, Some(&[[1, 2, 3]; 4]))),
+            ("b.ply", ply_be(&m)),
+            ("c.ply", ascii_ply.as_bytes().to_vec()),
+        ];
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let alphabet = b"0123456789 -.\n#eE+naifOFFply/\xff\x00";
+        for (name, bytes) in &files {
+            for it in 0..1500 {
+                let mut b = bytes.clone();
+                match it % 3 {
+                    0 => b.truncate(rnd() as usize % (b.len() + 1)),
+                    1 => {
+                        for _ in 0..1 + rnd() % 3 {
+                            let i = rnd() as usize % b.len();
+                            b[i] = alphabet[rnd() as usize % alphabet.len()];
+                        }
+                    }
+                    _ => {
+                        let i = rnd() as usize % b.len();
+                        b[i] = rnd() as u8;
+                    }
+                }
+                for nm in [*name, "-"] {
+                    if let Ok(mesh) = read_mesh(&b, nm) {
+                        let r = crate::mesh_check::check_mesh(&mesh);
+                        assert_eq!(r.vertices, mesh.n_vertices());
+                        let (c, _) = crate::mesh_check::clean_mesh(&mesh);
+                        let _ = crate::laplacian::laplacian(&c, crate::laplacian::MassKind::Voronoi);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn absurd_counts_do_not_allocate() {
+        assert!(err(b"OFF\n99999999999 1 0\n0 0 0\n", "a.off").starts_with("truncated: expected 99999999999 vertices"));
+        let h = "ply\nformat binary_little_endian 1.0\nelement vertex 99999999999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+        assert!(err(h.as_bytes(), "a.ply").starts_with("truncated: expected 99999999999999 vertices, data ends after 0"));
+    }
+
+    /// Every OFF file of the shared benchmark data (when present beside the checkout): the counts
+    /// of the header, valid indices; CRLF and indented files among them.
+    #[test]
+    fn reads_all_shared_off_files() {
+        let root = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/data"));
+        if !root.exists() {
+            eprintln!("../shared/data not present: skipped");
+            return;
+        }
+        fn walk(d: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+            for e in std::fs::read_dir(d).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    walk(&p, out);
+                } else if p.extension().is_some_and(|x| x == "off") {
+                    out.push(p);
+                }
+            }
+        }
+        let mut files = Vec::new();
+        walk(root, &mut files);
+        assert!(files.len() > 100, "{}", files.len());
+        for p in &files {
+            let bytes = std::fs::read(p).unwrap();
+            let m = read_mesh(&bytes, p.to_str().unwrap()).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let text = String::from_utf8_lossy(&bytes[..200.min(bytes.len())]).into_owned();
+            let counts: Vec<usize> = text.lines().nth(1).unwrap().split_whitespace().map(|t| t.parse().unwrap()).collect();
+            assert_eq!(m.n_vertices(), counts[0], "{}", p.display());
+            assert!(m.n_faces() >= counts[1], "{}", p.display());
+        }
     }
 
     #[test]

@@ -83,39 +83,40 @@ pub fn reduced_orientation_ops(mesh: &Mesh, phi: MatRef<'_, f64>, ws: MatRef<'_,
     let geo = FaceGeometry::new(mesh);
     // Rotated gradients rot_j(t) = n_t x grad_t w_j, then the per-face weights
     // s_{j,t,u} = <bw[u], rot_j(t)>: (W(w_j) g)_v = sum_{t ∋ v} sum_u s_{j,t,u} g(t_u).
-    // Z = [W(w_1) Phi | ... | W(w_r) Phi] (n x r k), built face by face.
-    let mut z = Mat::<f64>::zeros(n, r * k);
-    let mut s = vec![[0.0f64; 3]; r];
-    let wcols: Vec<Vec<f64>> = (0..r).map(|j| (0..n).map(|i| ws[(i, j)]).collect()).collect();
-    let grads: Vec<Vec<[f64; 3]>> = wcols.iter().map(|w| face_gradient(mesh, &geo, w)).collect();
-    let mut t_row = vec![0.0; k];
-    for (t, &[a, b, c]) in mesh.faces.iter().enumerate() {
-        let nt = geo.normal[t];
-        for j in 0..r {
-            let rot = cross(nt, grads[j][t]);
+    // For each w_j: Zt = (W(w_j) Phi)^T (k x n), built face by face in a reused buffer
+    // (vertex-major: column v of Phi^T and of Zt contiguous), then O_j^T = Zt Phi.
+    let phit = phi.transpose().to_owned();
+    let mut zt = Mat::<f64>::zeros(k, n);
+    let mut t_blk = vec![0.0; k];
+    let mut w = vec![0.0; n];
+    let mut out = Vec::with_capacity(r);
+    for j in 0..r {
+        for (i, x) in w.iter_mut().enumerate() {
+            *x = ws[(i, j)];
+        }
+        let grad = face_gradient(mesh, &geo, &w);
+        for v in 0..n {
+            zt.col_as_slice_mut(v).iter_mut().for_each(|x| *x = 0.0);
+        }
+        for (t, &[a, b, c]) in mesh.faces.iter().enumerate() {
+            let rot = cross(geo.normal[t], grad[t]);
             let bw = &geo.bw[t];
-            s[j] = [dot(bw[0], rot), dot(bw[1], rot), dot(bw[2], rot)];
-        }
-        for j in 0..r {
-            let [s0, s1, s2] = s[j];
-            if s0 == 0.0 && s1 == 0.0 && s2 == 0.0 {
-                continue;
+            let (s0, s1, s2) = (dot(bw[0], rot), dot(bw[1], rot), dot(bw[2], rot));
+            let (pa, pb, pc) = (phit.col_as_slice(a), phit.col_as_slice(b), phit.col_as_slice(c));
+            for (((o, &x), &y), &z) in t_blk.iter_mut().zip(pa).zip(pb).zip(pc) {
+                *o = s0 * x + s1 * y + s2 * z;
             }
-            for kk in 0..k {
-                t_row[kk] = s0 * phi[(a, kk)] + s1 * phi[(b, kk)] + s2 * phi[(c, kk)];
-            }
-            for kk in 0..k {
-                let col = j * k + kk;
-                let v = t_row[kk];
-                z[(a, col)] += v;
-                z[(b, col)] += v;
-                z[(c, col)] += v;
+            for v in [a, b, c] {
+                for (o, &x) in zt.col_as_slice_mut(v).iter_mut().zip(&t_blk) {
+                    *o += x;
+                }
             }
         }
+        let mut ot = Mat::<f64>::zeros(k, k);
+        matmul(ot.as_mut(), Accum::Replace, zt.as_ref(), phi, sign, faer::get_global_parallelism());
+        out.push(ot.transpose().to_owned());
     }
-    let mut all = Mat::<f64>::zeros(k, r * k);
-    matmul(all.as_mut(), Accum::Replace, phi.transpose(), z.as_ref(), sign, faer::get_global_parallelism());
-    (0..r).map(|j| all.as_ref().subcols(j * k, k).to_owned()).collect()
+    out
 }
 
 /// The full (n x n) operator of pyFM's `get_orientation_op` applied to g, for tests:

@@ -124,6 +124,8 @@ pub struct IterReport {
     /// Rows matched through a fallback edge (score 0): only possible in the first iteration.
     pub fallback_rows: usize,
     pub seconds: f64,
+    /// Of which in the assignment solver.
+    pub seconds_lap: f64,
 }
 
 /// What was run, for the JSON sidecar.
@@ -304,6 +306,82 @@ fn score_rows(
         .collect()
 }
 
+/// Column-side candidates: for every column x of S, its `candidates` best rows, from
+/// `S[y, x] = sum_{x' in N(x)} K_X(x, x') sum_{y' : P(y') = x'} K_Y(y', y)` (the same S as
+/// [`score_rows`], accumulated from the other side). Returned as (row y, column x, score).
+fn score_cols(x: &Space, y: &Space, p: &[usize], sigma_rel: f64, truncate: f64, candidates: usize) -> Vec<Vec<(usize, f64)>> {
+    let (s1, s2) = (sigma_rel * x.sqrt_area, sigma_rel * y.sqrt_area);
+    let (k1, end1) = x.nb.kernel(s1, truncate * s1);
+    let (k2, end2) = y.nb.kernel(s2, truncate * s2);
+    let (n1, n2) = (x.nb.len(), y.nb.len());
+    // Inverse of the map, CSR: rows y' with P(y') = x'.
+    let mut inv_ptr = vec![0usize; n1 + 1];
+    for &v in p {
+        inv_ptr[v + 1] += 1;
+    }
+    for i in 0..n1 {
+        inv_ptr[i + 1] += inv_ptr[i];
+    }
+    let mut fill = inv_ptr.clone();
+    let mut inv = vec![0usize; p.len()];
+    for (yv, &v) in p.iter().enumerate() {
+        inv[fill[v]] = yv;
+        fill[v] += 1;
+    }
+    (0..n1)
+        .into_par_iter()
+        .map_init(
+            || (vec![0f64; n2], vec![false; n2], Vec::<usize>::new()),
+            |(acc, mark, touched), xi| {
+                let (nx, _) = x.nb.row(xi);
+                let st1 = x.nb.ptr[xi];
+                for (r, &xp) in nx[..end1[xi] - st1].iter().enumerate() {
+                    let w1 = k1[st1 + r] as f64;
+                    let xp = xp as usize;
+                    for &yp in &inv[inv_ptr[xp]..inv_ptr[xp + 1]] {
+                        let (ny, _) = y.nb.row(yp);
+                        let st2 = y.nb.ptr[yp];
+                        for (q, &yv) in ny[..end2[yp] - st2].iter().enumerate() {
+                            let yv = yv as usize;
+                            if !mark[yv] {
+                                mark[yv] = true;
+                                touched.push(yv);
+                            }
+                            acc[yv] += w1 * k2[st2 + q] as f64;
+                        }
+                    }
+                }
+                let by_score = |a: &usize, b: &usize| acc[*b].total_cmp(&acc[*a]).then(a.cmp(b));
+                let k = candidates.min(touched.len());
+                if touched.len() > k && k > 0 {
+                    touched.select_nth_unstable_by(k - 1, by_score);
+                }
+                let col: Vec<(usize, f64)> = touched[..k].iter().map(|&j| (j, acc[j])).collect();
+                for &t in touched.iter() {
+                    acc[t] = 0.0;
+                    mark[t] = false;
+                }
+                touched.clear();
+                col
+            },
+        )
+        .collect()
+}
+
+/// Union of row-side and column-side candidates, one entry per (row, column).
+fn merge_candidates(mut rows: Vec<Vec<(usize, f64)>>, cols: Vec<Vec<(usize, f64)>>) -> Vec<Vec<(usize, f64)>> {
+    for (xi, col) in cols.into_iter().enumerate() {
+        for (yv, s) in col {
+            rows[yv].push((xi, s));
+        }
+    }
+    rows.par_iter_mut().for_each(|r| {
+        r.sort_by(|a, b| a.0.cmp(&b.0).then(b.1.total_cmp(&a.1)));
+        r.dedup_by_key(|e| e.0);
+    });
+    rows
+}
+
 /// A feasible perfect matching inside (candidates + extra edges): greedy by score, then each
 /// left-over row to the Euclidean-nearest left-over column from its current image `p[y]`.
 fn fallback_matching(rows: &[Vec<(usize, f64)>], p: &[usize], x: &Space) -> Vec<usize> {
@@ -345,7 +423,9 @@ fn pmf_iterations(x: &Space, y: &Space, mut p: Vec<usize>, params: &PmfParams) -
         let t0 = Instant::now();
         let sigma = params.sigma * params.sigma_decay.powi(it as i32);
         let bij = is_permutation(&p);
-        let mut rows = score_rows(x, y, &p, sigma, params.truncate, params.candidates, bij.then_some(&p[..]));
+        let rows = score_rows(x, y, &p, sigma, params.truncate, params.candidates, bij.then_some(&p[..]));
+        let cols = score_cols(x, y, &p, sigma, params.truncate, params.candidates);
+        let mut rows = merge_candidates(rows, cols);
         let mut fallback: Option<Vec<usize>> = None;
         if !bij {
             let fb = fallback_matching(&rows, &p, x);
@@ -358,7 +438,9 @@ fn pmf_iterations(x: &Space, y: &Space, mut p: Vec<usize>, params: &PmfParams) -
         }
         let cost = SparseCost::from_rows(n, &rows);
         let nnz = cost.nnz();
+        let tl = Instant::now();
         let a = solve_sparse(&cost.negated_rowmax()).map_err(|e| e.context("PMF assignment"))?;
+        let seconds_lap = tl.elapsed().as_secs_f64();
         let mut score = 0.0;
         let mut fallback_rows = 0;
         for (i, &j) in a.iter().enumerate() {
@@ -370,7 +452,7 @@ fn pmf_iterations(x: &Space, y: &Space, mut p: Vec<usize>, params: &PmfParams) -
         }
         let changed = a.iter().zip(&p).filter(|(a, b)| a != b).count();
         p = a;
-        reports.push(IterReport { sigma, score, changed, candidates: nnz, fallback_rows, seconds: t0.elapsed().as_secs_f64() });
+        reports.push(IterReport { sigma, score, changed, candidates: nnz, fallback_rows, seconds: t0.elapsed().as_secs_f64(), seconds_lap });
     }
     Ok((p, reports))
 }

@@ -11,17 +11,28 @@ from plyfile import PlyData, PlyElement
 from pyFM.mesh import file_utils
 from pyFM.mesh.laplacian import cotangent_weights, dia_area_mat, fem_area_mat
 
-from conftest import DATA, run, tool
+from conftest import DATA, SHARED, needs_shared, run, tool
 
 MESH0 = DATA / "faust_r" / "tr_reg_000.off"
 
 
-def laplace(path, *args):
+def laplace(path, *args, warnings=b""):
     """Run fm-laplace on `path` and return the loaded npz."""
     out = path.parent / (path.name + ".npz")
     r = run([tool("fm-laplace"), str(path), *args, "-o", str(out)])
-    assert r.stderr == b"", r.stderr
+    assert r.stderr == warnings, r.stderr
     return np.load(out)
+
+
+def dedupe(f):
+    """Faces without later copies of the same vertex set (fm-laplace's clean-up)."""
+    seen, keep = set(), []
+    for i, t in enumerate(f):
+        k = tuple(sorted(t))
+        if k not in seen and len(set(t)) == 3:
+            seen.add(k)
+            keep.append(i)
+    return f[keep]
 
 
 @pytest.fixture(scope="module")
@@ -152,3 +163,36 @@ def test_ply_quads_fan_triangulated_like_trimesh(tmp):
     assert ours == theirs
     np.testing.assert_array_equal(z["faces"][:2], [quads[0][:3], [quads[0][0], quads[0][2], quads[0][3]]])
     assert abs(z["M"].sum() - 6.0) < 1e-14
+
+
+@needs_shared
+@pytest.mark.parametrize(
+    "rel_path",
+    [
+        "pyfm-examples/camel_gallop/camel-gallop-03.off",  # CRLF line ends
+        "pyfm-examples/lion-00.off",  # indented vertex lines
+        "tosca_r_5k_isometric/cat0.off",
+        "shrec16_partial_dpfm_example/shapes/",  # first .off in the folder (a partial shape)
+    ],
+)
+def test_shared_off_files_match_trimesh_and_pyfm(tmp, rel_path):
+    p = SHARED / rel_path
+    if rel_path.endswith("/"):
+        p = sorted(p.glob("*.off"))[0]
+    q = _copy(p, tmp)
+    v, f = file_utils.read_off(str(p))
+    # SHREC'16 cuts-cat has 12 faces doubled with the opposite orientation: removed, with a warning.
+    nd = len(f) - len(dedupe(f))
+    w = b"" if nd == 0 else (
+        f"fm-laplace: warning: {q}: removed {nd} duplicate face(s) "
+        "(same vertices as an earlier face; the first is kept)\n").encode()
+    z = laplace(q, warnings=w)
+    tm = trimesh.load(str(p), process=False)
+    np.testing.assert_array_equal(z["vertices"], np.asarray(tm.vertices))
+    np.testing.assert_array_equal(z["faces"], dedupe(np.asarray(tm.faces)))
+    np.testing.assert_array_equal(z["vertices"], v)
+    np.testing.assert_array_equal(z["faces"], dedupe(f))
+    # With the duplicates removed on the pyFM side too, the matrices agree.
+    assert rel(sp.csc_matrix((z["W_data"], z["W_indices"], z["W_indptr"]), shape=tuple(z["W_shape"])),
+               cotangent_weights(v, dedupe(f))) < 1e-12
+    np.testing.assert_allclose(z["M"], dia_area_mat(v, dedupe(f)).diagonal(), rtol=1e-12)

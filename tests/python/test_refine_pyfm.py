@@ -263,3 +263,34 @@ def test_bijective_is_optimal_vs_scipy(work):
     r, col = linear_sum_assignment(cost)
     best = cost[r, col].sum()
     assert cost[np.arange(len(p)), p].sum() <= best * (1 + 1e-12) + 1e-12
+
+
+# ---------------------------------------------------------------- end to end with our spectra
+
+
+@needs_shared
+def test_end_to_end_from_fm_eigs(work):
+    """fm-eigs -> fm-p2p --to-fmap (ground truth at k=10, plus noise) -> fm-zoomout to 50, compared
+    with pyFM's zoomout_refine on the same (our) eigenpairs and the same initial C."""
+    import pyFM.refine as ref
+
+    specs = []
+    for name in ["tr_reg_000", "tr_reg_001"]:
+        out = work / f"own_{name}.npz"
+        cli("fm-eigs", F6 / f"{name}.off", "--k", 50, "-o", out)
+        specs.append(out)
+    s1, s2 = specs
+    n = 6890
+    np.save(work / "own_id.npy", np.arange(n))
+    cli("fm-p2p", "--to-fmap", s1, s2, work / "own_id.npy", "--k1", 10, "--k2", 10, "-o", work / "own_C10.npy")
+    c0 = np.load(work / "own_C10.npy") + 0.1 * np.random.default_rng(1).standard_normal((10, 10))
+    np.save(work / "own_C0.npy", c0)
+    cli("fm-p2p", s1, s2, work / "own_C0.npy", "-o", work / "own_p0.npy")
+    cli("fm-zoomout", s1, s2, work / "own_C0.npy", "--k-final", 50, "-o", work / "own_Cz.npy", "--p2p-out", work / "own_pz.npy")
+    _, p_ref = ref.mesh_zoomout_refine(c0, pyfm_mesh(s1), pyfm_mesh(s2), 40, step=1, return_p2p=True)
+    ours = np.load(work / "own_pz.npy")
+    assert (ours == p_ref).mean() >= 0.99
+    sample = np.arange(0, n, 7)
+    e0 = geodesic_error(s1, np.load(work / "own_p0.npy"), sample, sample)
+    ez, er = geodesic_error(s1, ours, sample, sample), geodesic_error(s1, p_ref, sample, sample)
+    assert abs(100 * ez - 100 * er) <= 0.1 and ez < e0, (e0, ez, er)

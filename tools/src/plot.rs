@@ -287,5 +287,18 @@ mod tests {
         let s = Series { label: "a".into(), x: vec![0.0, 0.25], y: vec![0.0, 1.0] };
         let png = cumulative_curves(&[s], "T", "X", 0.25).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        // Decode and look at the middle of the diagonal: the first palette colour.
+        let dec = png::Decoder::new(std::io::Cursor::new(png));
+        let mut rd = dec.read_info().unwrap();
+        let mut buf = vec![0; rd.output_buffer_size().unwrap()];
+        let info = rd.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width as usize, info.height as usize), (PLOT_W, PLOT_H));
+        let (x, y) = curve_frame(0.25).map(0.125, 0.5);
+        let i = 3 * (y.round() as usize * PLOT_W + x.round() as usize);
+        assert_eq!(&buf[i..i + 3], &PALETTE[0]);
+        // and a background pixel well off the curve is white
+        let (x, y) = curve_frame(0.25).map(0.2, 0.3);
+        let i = 3 * (y.round() as usize * PLOT_W + x.round() as usize + 3);
+        assert_eq!(&buf[i..i + 3], &WHITE);
     }
 }

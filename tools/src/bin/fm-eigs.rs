@@ -123,6 +123,8 @@ fn body(args: &Args) -> Result<()> {
     opts.block = args.block;
     opts.seed = args.seed;
     opts.par_solve = faer::get_global_parallelism();
+    if let Ok(v) = std::env::var("FM_PAR_GEMM") { let n: usize = v.parse().unwrap(); opts.par_gemm = if n > 1 { faer::Par::rayon(n) } else { faer::Par::Seq }; }
+    if let Ok(v) = std::env::var("FM_PAR_SOLVE") { let n: usize = v.parse().unwrap(); opts.par_solve = if n > 1 { faer::Par::rayon(n) } else { faer::Par::Seq }; }
     let progress = Progress::new(TOOL, quiet);
     let eig = laplacian_eigs(&lap, &opts, &mut |msg| progress.update(msg)).map_err(|e| e.context(name))?;
     progress.done();

@@ -1,0 +1,305 @@
+//! fm-solve: the functional map C12 from two spectra and their descriptors (pyFM 1.3.1's
+//! `FunctionalMapping.fit`). The maths is in fmcore::fmap_solve.
+
+use clap::Parser;
+use faer::Mat;
+use fmcore::descriptors::{self as ds, Kind};
+use fmcore::error::{FmError, Result};
+use fmcore::fmap_solve::{self as fs, Init, Method, ShapeData, SolveOptions, Weights};
+use fmcore::formats::Spectrum;
+use fmcore::Mesh;
+use fmtools::{
+    check_binary_stdout, display_name, read_index_vec, read_matrix, read_mesh, read_spectrum, run, warn, write_atomic,
+    write_matrix, CommonArgs,
+};
+use std::path::Path;
+
+const TOOL: &str = "fm-solve";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "fm-solve",
+    version,
+    about = "Solve for the functional map C12 (pyFM FunctionalMapping.fit compatible)",
+    long_about = "Solve for the functional map C12 (k2 x k1, maps coefficients of functions on shape 1 to \
+shape 2) minimising, as pyFM 1.3.1's FunctionalMapping.fit,\n  \
+w_descr ||C A - B||^2 + w_lap sum mask o C^2 + w_dcomm sum_i ||C X_i - Y_i C||^2 + w_orient sum_i ||C O1_i - O2_i C||^2\n\
+(each term halved and divided by pyFM's canonical normaliser; only the ratios of the weights matter), \
+with A, B the descriptors projected on the bases, mask the resolvent Laplacian mask, X_i, Y_i the \
+descriptor multiplication operators and O_i the orientation-preserving operators (needs the meshes). \
+The first column of C is fixed to sign * sqrt(area2/area1) e_0 as in pyFM. With only the descriptor \
+and Laplacian terms the solve is closed-form row by row; otherwise L-BFGS.",
+    after_help = "Examples:\n  \
+fm-descriptors s1.npz -o d1.npy && fm-descriptors s2.npz -o d2.npy\n  \
+fm-solve s1.npz s2.npz --descr1 d1.npy --descr2 d2.npy -k 50 -o C12.npy\n  \
+fm-solve s1.npz s2.npz --descr1 d1.npy --descr2 d2.npy -k 30 --w-descr 1 --w-lap 0.1 --w-dcomm 1 --w-orient 1 -o C12.npy\n  \
+fm-solve s1.npz s2.npz --descr1 d1.npy --descr2 d2.npy --landmarks1 l1.txt --landmarks2 l2.txt -o C12.npy\n\n\
+Defaults are pyFM's fit defaults (K = 50, w_descr 0.1, w_lap 1e-3, w_dcomm 1), except w_orient: 1 when \
+both meshes are known (stored in the spectra or given with --mesh1/--mesh2), else 0 (pyFM: always 0, \
+which usually gives left-right flipped maps). Output: C12 (k2 x k1) float64 .npy."
+)]
+struct Args {
+    /// Source spectrum .npz (fm-eigs).
+    s1: String,
+    /// Target spectrum .npz (fm-eigs).
+    s2: String,
+    /// Descriptors on shape 1, (n1, p) .npy or text (e.g. from fm-descriptors).
+    #[arg(long, value_name = "D1")]
+    descr1: String,
+    /// Descriptors on shape 2, (n2, p).
+    #[arg(long, value_name = "D2")]
+    descr2: String,
+    /// Basis size on both shapes (pyFM K).
+    #[arg(short = 'k', long, default_value_t = 50, value_name = "K")]
+    k: usize,
+    /// Basis size on shape 1 (overrides -k).
+    #[arg(long, value_name = "K1")]
+    k1: Option<usize>,
+    /// Basis size on shape 2 (overrides -k).
+    #[arg(long, value_name = "K2")]
+    k2: Option<usize>,
+    /// Descriptor preservation weight.
+    #[arg(long, default_value_t = 1e-1, value_name = "W")]
+    w_descr: f64,
+    /// Laplacian commutativity weight.
+    #[arg(long, default_value_t = 1e-3, value_name = "W")]
+    w_lap: f64,
+    /// Descriptor commutativity weight.
+    #[arg(long, default_value_t = 1.0, value_name = "W")]
+    w_dcomm: f64,
+    /// Orientation term weight; default 1 when both meshes are known, else 0.
+    #[arg(long, value_name = "W")]
+    w_orient: Option<f64>,
+    /// Use orientation-reversing operators (for symmetric maps).
+    #[arg(long)]
+    orient_reversing: bool,
+    /// Mesh of shape 1 (OFF/OBJ/PLY) when S1 stores none, or to override it.
+    #[arg(long, value_name = "MESH")]
+    mesh1: Option<String>,
+    /// Mesh of shape 2.
+    #[arg(long, value_name = "MESH")]
+    mesh2: Option<String>,
+    /// Landmark vertices on shape 1 (0-based, .npy or text); their kernels become descriptors.
+    #[arg(long, value_name = "FILE", requires = "landmarks2")]
+    landmarks1: Option<String>,
+    /// Corresponding landmark vertices on shape 2 (same length).
+    #[arg(long, value_name = "FILE", requires = "landmarks1")]
+    landmarks2: Option<String>,
+    /// Landmark descriptor family (pyFM uses the same family as the plain descriptors).
+    #[arg(long, default_value = "wks", value_parser = ["hks", "wks"])]
+    lm_kind: String,
+    /// Energies/times per landmark (pyFM n_descr).
+    #[arg(long, default_value_t = 100, value_name = "N")]
+    lm_n: usize,
+    /// Eigenpairs used for the landmark descriptors; default 128 or all stored.
+    #[arg(long, value_name = "K")]
+    lm_k: Option<usize>,
+    /// Use the plain Laplacian mask (lambda1_j - lambda2_i)^2 instead of pyFM's resolvent mask.
+    #[arg(long)]
+    no_resolvent: bool,
+    /// Resolvent mask exponent gamma.
+    #[arg(long, default_value_t = 0.5, value_name = "G")]
+    resolvent_gamma: f64,
+    /// Initial map: zeros or identity (pyFM optinit); the first column is always fixed.
+    #[arg(long, default_value = "zeros", value_parser = ["zeros", "identity"])]
+    init: String,
+    /// Initial map from a file (k2 x k1 .npy or text) instead of --init.
+    #[arg(long, value_name = "C0")]
+    init_map: Option<String>,
+    /// Solver: auto (closed form when only descr+lap are on), lbfgs, closed.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "lbfgs", "closed"])]
+    method: String,
+    /// L-BFGS stop: max |gradient| (pyFM/SciPy use 1e-5; tighter here so the energy is never above pyFM's).
+    #[arg(long, default_value_t = 1e-7, value_name = "TOL")]
+    pgtol: f64,
+    /// Drop descriptor recombinations with singular value below TOL * the largest (exact
+    /// up to TOL^2 relative in the operator energies; 0 keeps all).
+    #[arg(long, default_value_t = 1e-10, value_name = "TOL")]
+    reduce_tol: f64,
+    /// L-BFGS iteration limit.
+    #[arg(long, default_value_t = 20000, value_name = "N")]
+    max_iter: usize,
+    /// Write a JSON report (energies, weights, iterations) to this file.
+    #[arg(long, value_name = "JSON")]
+    report: Option<String>,
+    /// Output C12 (k2 x k1) .npy; default stdout.
+    #[arg(short, long, value_name = "C12.npy")]
+    output: Option<String>,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn hstack(a: &Mat<f64>, b: &Mat<f64>) -> Mat<f64> {
+    let ca = a.ncols();
+    Mat::from_fn(a.nrows(), ca + b.ncols(), |i, j| if j < ca { a[(i, j)] } else { b[(i, j - ca)] })
+}
+
+fn read_landmarks(path: &str, n: usize, sname: &str) -> Result<Vec<usize>> {
+    let name = display_name(path);
+    let v = read_index_vec(path)?;
+    if v.is_empty() {
+        return Err(FmError::input(format!("{name}: no landmark")));
+    }
+    v.iter()
+        .enumerate()
+        .map(|(i, &l)| {
+            if l < 0 || l as usize >= n {
+                Err(FmError::input(format!("{name}: landmark {i} = {l} out of range (0..{n}, the vertices of {sname})")))
+            } else {
+                Ok(l as usize)
+            }
+        })
+        .collect()
+}
+
+fn shape_mesh(spec: &Spectrum, flag: &Option<String>, sname: &str) -> Result<Option<Mesh>> {
+    match flag {
+        Some(p) => {
+            let m = read_mesh(p)?;
+            if m.n_vertices() != spec.n() {
+                return Err(FmError::input(format!(
+                    "{}: {} vertices but {sname} has {}",
+                    display_name(p),
+                    m.n_vertices(),
+                    spec.n()
+                )));
+            }
+            Ok(Some(m))
+        }
+        None => Ok(spec.mesh.clone()),
+    }
+}
+
+fn main() {
+    let args = Args::parse();
+    args.common.init();
+    run(TOOL, || {
+        check_binary_stdout(args.output.as_deref())?;
+        let (n1s, n2s) = (display_name(&args.s1).to_string(), display_name(&args.s2).to_string());
+        let s1 = read_spectrum(&args.s1)?;
+        let s2 = read_spectrum(&args.s2)?;
+        let k1 = args.k1.unwrap_or(args.k);
+        let k2 = args.k2.unwrap_or(args.k);
+        for (k, s, name) in [(k1, &s1, &n1s), (k2, &s2, &n2s)] {
+            if k < 2 {
+                return Err(FmError::usage("k must be at least 2"));
+            }
+            if k > s.k() {
+                return Err(FmError::input(format!("{name}: k = {k} but only {} eigenpairs are stored", s.k())));
+            }
+        }
+        let mut d1 = read_matrix(&args.descr1)?;
+        let mut d2 = read_matrix(&args.descr2)?;
+        for (d, s, path, sname) in [(&d1, &s1, &args.descr1, &n1s), (&d2, &s2, &args.descr2, &n2s)] {
+            if d.nrows() != s.n() {
+                return Err(FmError::input(format!(
+                    "{}: {} descriptor rows but {sname} has {} vertices",
+                    display_name(path),
+                    d.nrows(),
+                    s.n()
+                )));
+            }
+        }
+        if d1.ncols() != d2.ncols() {
+            return Err(FmError::input(format!(
+                "{}: {} descriptor columns but {} has {}",
+                display_name(&args.descr2),
+                d2.ncols(),
+                display_name(&args.descr1),
+                d1.ncols()
+            )));
+        }
+        // Landmarks enter as landmark kernel descriptors (pyFM preprocess(landmarks=...)).
+        if let (Some(l1), Some(l2)) = (&args.landmarks1, &args.landmarks2) {
+            let lm1 = read_landmarks(l1, s1.n(), &n1s)?;
+            let lm2 = read_landmarks(l2, s2.n(), &n2s)?;
+            if lm1.len() != lm2.len() {
+                return Err(FmError::input(format!(
+                    "{}: {} landmarks but {} has {}",
+                    display_name(l2),
+                    lm2.len(),
+                    display_name(l1),
+                    lm1.len()
+                )));
+            }
+            let kind = if args.lm_kind == "hks" { Kind::Hks } else { Kind::Wks };
+            for (d, s, lm, name) in [(&mut d1, &s1, &lm1, &n1s), (&mut d2, &s2, &lm2, &n2s)] {
+                let k = match args.lm_k {
+                    Some(k) if k > s.k() => {
+                        return Err(FmError::input(format!("{name}: --lm-k {k} but only {} eigenpairs are stored", s.k())))
+                    }
+                    Some(k) => k,
+                    None => s.k().min(128),
+                };
+                let mut l = ds::landmark_signature(kind, &s.evals[..k], s.evecs.as_ref().subcols(0, k), lm, args.lm_n)
+                    .map_err(|e| e.context(name))?;
+                ds::normalize_columns(&mut l, &s.mass).map_err(|e| e.context(name))?;
+                *d = hstack(d, &l);
+            }
+        }
+        let m1 = shape_mesh(&s1, &args.mesh1, &n1s)?;
+        let m2 = shape_mesh(&s2, &args.mesh2, &n2s)?;
+        let have_meshes = m1.is_some() && m2.is_some();
+        let w_orient = args.w_orient.unwrap_or(if have_meshes { 1.0 } else { 0.0 });
+        if w_orient > 0.0 && !have_meshes {
+            return Err(FmError::usage(format!(
+                "--w-orient needs both meshes: {} stores no vertices/faces (give --mesh1/--mesh2)",
+                if m1.is_none() { &n1s } else { &n2s }
+            )));
+        }
+        let init_c = match &args.init_map {
+            Some(p) => {
+                let c = read_matrix(p)?;
+                if c.nrows() != k2 || c.ncols() != k1 {
+                    return Err(FmError::input(format!(
+                        "{}: initial map is {}x{}, expected k2 x k1 = {k2}x{k1}",
+                        display_name(p),
+                        c.nrows(),
+                        c.ncols()
+                    )));
+                }
+                Some(c)
+            }
+            None => None,
+        };
+        let opts = SolveOptions {
+            weights: Weights { descr: args.w_descr, lap: args.w_lap, dcomm: args.w_dcomm, orient: w_orient },
+            orient_reversing: args.orient_reversing,
+            resolvent: !args.no_resolvent,
+            gamma: args.resolvent_gamma,
+            init: if args.init == "identity" { Init::Identity } else { Init::Zeros },
+            method: match args.method.as_str() {
+                "lbfgs" => Method::Lbfgs,
+                "closed" => Method::ClosedForm,
+                _ => Method::Auto,
+            },
+            pgtol: args.pgtol,
+            max_iter: args.max_iter,
+            reduce_tol: args.reduce_tol,
+            init_c,
+            ..SolveOptions::default()
+        };
+        let sh1 = ShapeData { evals: &s1.evals, evecs: s1.evecs.as_ref(), mass: &s1.mass, descr: d1.as_ref(), mesh: m1.as_ref() };
+        let sh2 = ShapeData { evals: &s2.evals, evecs: s2.evecs.as_ref(), mass: &s2.mass, descr: d2.as_ref(), mesh: m2.as_ref() };
+        let t0 = std::time::Instant::now();
+        let sol = fs::solve(&sh1, &sh2, k1, k2, &opts)?;
+        let secs = t0.elapsed().as_secs_f64();
+        if !sol.converged {
+            warn(TOOL, args.common.quiet, &format!("solver did not converge ({})", sol.message));
+        }
+        let report = serde_json::json!({
+            "k1": k1, "k2": k2, "n_descr": d1.ncols(), "rank": sol.rank,
+            "weights": {"descr": args.w_descr, "lap": args.w_lap, "dcomm": args.w_dcomm, "orient": w_orient},
+            "mu": sol.mu, "terms": {"descr": sol.terms[0], "lap": sol.terms[1], "dcomm": sol.terms[2], "orient": sol.terms[3]},
+            "energy": sol.energy, "method": sol.method, "iterations": sol.n_iter, "evaluations": sol.n_eval,
+            "converged": sol.converged, "message": sol.message, "seconds": secs,
+            "timings": sol.timings.iter().map(|(k, v)| serde_json::json!([k, v])).collect::<Vec<_>>(),
+        });
+        write_matrix(args.output.as_deref(), sol.c.as_ref())?;
+        if let Some(p) = &args.report {
+            let text = serde_json::to_string_pretty(&report).map_err(|e| FmError::output(format!("JSON: {e}")))? + "\n";
+            write_atomic(Path::new(p), text.as_bytes())?;
+        }
+        Ok(())
+    })
+}
