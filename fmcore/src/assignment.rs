@@ -614,6 +614,34 @@ mod tests {
         }
     }
 
+    /// Timing on geometric costs (squared distances of random points on the unit sphere, as in
+    /// rust-stack.md section 7). Run: `cargo test --release -p fmcore --lib assignment::tests::timing
+    /// -- --ignored --nocapture`; set FM_LAP_DUMP=dir to write the cost matrices for SciPy.
+    #[test]
+    #[ignore]
+    fn timing() {
+        let mut rng = Rng(2024);
+        for &n in &[1000usize, 2000, 5000] {
+            let mut pts = |rng: &mut Rng| -> Vec<[f64; 3]> {
+                (0..n)
+                    .map(|_| {
+                        let (z, t) = (2.0 * rng.unif() - 1.0, 2.0 * std::f64::consts::PI * rng.unif());
+                        let r = (1.0 - z * z).sqrt();
+                        [r * t.cos(), r * t.sin(), z]
+                    })
+                    .collect()
+            };
+            let (a, b) = (pts(&mut rng), pts(&mut rng));
+            let c = Mat::from_fn(n, n, |i, j| (0..3).map(|k| (a[i][k] - b[j][k]).powi(2)).sum::<f64>());
+            if let Ok(d) = std::env::var("FM_LAP_DUMP") {
+                std::fs::write(format!("{d}/lap_{n}.npy"), crate::array_io::npy_mat(c.as_ref())).unwrap();
+            }
+            let t = std::time::Instant::now();
+            let s = solve_dense(c.as_ref()).unwrap();
+            eprintln!("n = {n}: dense {:.3} s, total {:.6}", t.elapsed().as_secs_f64(), dense_total(c.as_ref(), &s));
+        }
+    }
+
     #[test]
     fn bad_inputs_are_errors() {
         let c = Mat::from_fn(2, 3, |_, _| 1.0);

@@ -18,11 +18,13 @@
 //!    and orthonormalised by an eigen-decomposition of its Gram matrix (rank-revealing: lost
 //!    directions are replaced by random vectors) followed by Cholesky-QR. The coefficients give the
 //!    projected matrix H = V^T B T V, with T V = V H + V_next R E^T. Rayleigh-Ritz on H; a Ritz pair
-//!    (theta, V y) has residual r = V_next R E^T y on the inverted problem, hence the residual of the
-//!    original problem W phi - lambda M phi = -(1/theta) A r (diagonal M: -(1/theta) A D^-1 r), which
-//!    is computed exactly from the b columns A V_next. A pair converges when
-//!    ||W phi - lambda M phi||_{Ml^-1} / (lambda_k + s) <= tol (phi M-normalised, Ml the lumped
-//!    mass, lambda_k the largest wanted eigenvalue): a residual relative to the spectral window.
+//!    (theta, x = V y) has residual ||T x - theta x||_B = ||R E^T y|| and converges when that is
+//!    <= tol * theta (ARPACK's criterion for the inverted operator). Since
+//!    T x - theta x = -theta A^-1 (W - lambda M) x, this bounds the residual of W phi = lambda M phi
+//!    in the smoothing norm ||A^-1 r||_M: ||A^-1 (W phi - lambda M phi)||_M <= tol ||phi||_M,
+//!    roughly ||W phi - lambda M phi||_{M^-1} <= tol (lambda + s) for smooth residuals. (The plain
+//!    M^-1-norm residual has a rounding floor of about eps lambda_max / lambda, which grows with the
+//!    mesh resolution, so it cannot serve as a stopping test; it is reported in the statistics.)
 //!    When the basis is full (cap `max_basis`, memory O(n k)) it is restarted with the converged
 //!    Ritz vectors (locked: their coupling to the rest is dropped, and they are no longer updated)
 //!    and the best unconverged ones (thick restart), the coupling block becomes R E^T Y.
@@ -50,7 +52,7 @@ use std::time::Instant;
 pub struct EigsOptions {
     /// Number of eigenpairs.
     pub k: usize,
-    /// Residual tolerance: ||W phi - lambda M phi||_{Ml^-1} <= tol (lambda_k + s) for every pair.
+    /// Residual tolerance: ||T x - theta x||_B <= tol theta for every pair (see the module docs).
     pub tol: f64,
     /// Block size (0 = automatic: 16, at most k). Should be at least the largest expected
     /// multiplicity.
@@ -73,7 +75,7 @@ impl EigsOptions {
     pub fn new(k: usize) -> Self {
         EigsOptions {
             k,
-            tol: 1e-10,
+            tol: 1e-12,
             block: 0,
             max_basis: 0,
             shift: None,
@@ -455,8 +457,7 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
             Some(_) => Metric::Identity,
             None => Metric::Sparse(&m_sparse),
         };
-        let dl: Vec<f64> = active.iter().map(|&i| lumped[i].sqrt()).collect();
-        let ops = Ops { chol: &chol, a: &a, d: d.as_deref(), dl: &dl, m: &m_sparse, metric: &metric };
+        let ops = Ops { chol: &chol, d: d.as_deref(), m: &m_sparse, metric: &metric };
         let (theta, mut x) = krylov_schur(&ops, k, b, mmax, opts, &mut stats, progress)?;
         if let Some(d) = &d {
             for j in 0..k {
@@ -519,35 +520,10 @@ const LOCK_FACTOR: f64 = 0.1;
 /// What the Krylov iteration needs.
 struct Ops<'a> {
     chol: &'a SparseCholesky,
-    /// A = W + s M.
-    a: &'a SparseColMat<usize, f64>,
     /// sqrt of the diagonal mass (standard form), None for the full mass.
     d: Option<&'a [f64]>,
-    /// sqrt of the lumped mass.
-    dl: &'a [f64],
     m: &'a SparseColMat<usize, f64>,
     metric: &'a Metric<'a>,
-}
-
-/// P = Ml^-1/2 A D^-1 X (diagonal M) or Ml^-1/2 A X (full M): maps a residual r of the inverted
-/// problem to (minus theta times) the Ml^-1-weighted residual of W phi = lambda M phi.
-fn residual_map(ops: &Ops, x: MatRef<'_, f64>, par: Par) -> Mat<f64> {
-    let mut y = x.to_owned();
-    if let Some(d) = ops.d {
-        for j in 0..y.ncols() {
-            for i in 0..y.nrows() {
-                y[(i, j)] /= d[i];
-            }
-        }
-    }
-    let mut p = Mat::zeros(x.nrows(), x.ncols());
-    sparse_dense_matmul(p.as_mut(), Accum::Replace, ops.a.as_ref(), y.as_ref(), 1.0, par);
-    for j in 0..p.ncols() {
-        for i in 0..p.nrows() {
-            p[(i, j)] /= ops.dl[i];
-        }
-    }
-    p
 }
 
 /// Apply the shift-inverted operator in place: T X = D A^-1 D X (diagonal M) or A^-1 M X.
@@ -639,17 +615,8 @@ fn krylov_schur(
         let e = h.as_ref().submatrix(m, l, b, nact);
         let mut ey = Mat::zeros(b, nact);
         matmul(ey.as_mut(), Accum::Replace, e, y.as_ref(), 1.0, Par::Seq);
-        // Residual of the original problem: ||P ey_j|| / theta_j with P the residual map of the
-        // pending block, relative to the window lambda_k + s = 1 / theta_k.
-        let p = residual_map(ops, v.as_ref().subcols(m, b), ps);
-        let mut gp = Mat::zeros(b, b);
-        matmul(gp.as_mut(), Accum::Replace, p.transpose(), p.as_ref(), 1.0, pg);
-        let mut gey = Mat::zeros(b, nact);
-        matmul(gey.as_mut(), Accum::Replace, gp.as_ref(), ey.as_ref(), 1.0, Par::Seq);
-        let theta_k = theta[kw - 1];
-        let resid: Vec<f64> = (0..nact)
-            .map(|j| (ey.col(j).transpose() * gey.col(j)).max(0.0).sqrt() / theta[j] * theta_k)
-            .collect();
+        // ||T x - theta x||_B / theta = ||E y|| / theta, with x = V y B-normalised.
+        let resid: Vec<f64> = (0..nact).map(|j| ey.col(j).norm_l2() / theta[j]).collect();
         let conv: Vec<bool> = (0..kw).map(|j| resid[j] <= opts.tol).collect();
         let nconv = conv.iter().filter(|&&c| c).count();
         // Locking drops the coupling of a locked vector to the rest of the basis (its residual),

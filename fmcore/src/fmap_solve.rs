@@ -97,10 +97,10 @@ impl Default for SolveOptions {
             gamma: 0.5,
             init: Init::Zeros,
             method: Method::Auto,
-            pgtol: 1e-7,
+            pgtol: 1e-6,
             factr: 0.0,
             max_iter: 20000,
-            reduce_tol: 1e-10,
+            reduce_tol: 1e-7,
             precondition: true,
             init_c: None,
         }
@@ -227,13 +227,13 @@ pub fn multiplication_ops(phi: MatRef<'_, f64>, mass: &[f64], w: MatRef<'_, f64>
     let mut pbuf = Mat::<f64>::zeros(block.min(n), nk);
     while start < n {
         let len = block.min(n - start);
-        let mut p = pbuf.as_mut().subrows_mut(0, len);
+        let p = &mut pbuf;
         let mut col = 0;
         for a in 0..k {
             let pa = phi.col(a).subrows(start, len);
             for b in a..k {
                 let pb = phi.col(b).subrows(start, len);
-                let dst = p.col_as_slice_mut(col);
+                let dst = &mut p.col_as_slice_mut(col)[..len];
                 for i in 0..len {
                     dst[i] = pa[i] * pb[i];
                 }
@@ -241,7 +241,7 @@ pub fn multiplication_ops(phi: MatRef<'_, f64>, mass: &[f64], w: MatRef<'_, f64>
             }
         }
         let mw = Mat::from_fn(len, r, |i, j| mass[start + i] * w[(start + i, j)]);
-        matmul(q.as_mut(), Accum::Add, p.as_ref().transpose(), mw.as_ref(), 1.0, par());
+        matmul(q.as_mut(), Accum::Add, p.as_ref().subrows(0, len).transpose(), mw.as_ref(), 1.0, par());
         start += len;
     }
     (0..r)
@@ -483,8 +483,21 @@ fn closed_form(a: MatRef<'_, f64>, b: MatRef<'_, f64>, lw: &Mat<f64>, mu_d: f64,
         let resid = Mat::from_fn(a.ncols(), 1, |q, _| b[(i, q)] - c0 * a[(0, q)]);
         let mut rhs = mm(a1, resid.as_ref());
         scale(&mut rhs, mu_d);
-        let llt = h.llt(Side::Lower).ok()?;
-        let sol = llt.solve(&rhs);
+        let sol = match h.llt(Side::Lower) {
+            Ok(llt) => llt.solve(&rhs),
+            Err(_) => {
+                // Singular row system (e.g. w_lap = 0 with fewer descriptors than k1 - 1): the
+                // minimum-norm minimiser through the eigendecomposition (pseudo-inverse).
+                let eig = h.self_adjoint_eigen(Side::Lower).ok()?;
+                let (u, sv) = (eig.U(), eig.S().column_vector());
+                let smax = (0..sv.nrows()).fold(0.0f64, |m, i| m.max(sv[i]));
+                let mut utb = mm(u.transpose(), rhs.as_ref());
+                for q in 0..sv.nrows() {
+                    utb[(q, 0)] = if sv[q] > 1e-12 * smax { utb[(q, 0)] / sv[q] } else { 0.0 };
+                }
+                mm(u, utb.as_ref())
+            }
+        };
         for j in 0..k1 - 1 {
             if !sol[(j, 0)].is_finite() {
                 return None;

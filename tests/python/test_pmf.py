@@ -89,10 +89,14 @@ def test_geodesic_vs_pyfm_heat_and_dijkstra(tmp_path):
     src = [0, 1234, 4000]
     D = geodesics(mesh, tmp_path, src)
     assert D.shape == (len(v), len(src)) and D.dtype == np.float64
-    # Dijkstra upper bound (a small tolerance: the heat method is ~1% accurate).
+    # Dijkstra upper bound, with a tolerance: the heat method smooths (t = h^2) and overestimates
+    # by up to ~0.8 h within ~10 edges of the source on this irregular remesh (measured).
     G = edge_graph(v, f)
     Dj = csgraph.dijkstra(G, directed=False, indices=src).T
-    assert np.all(D <= 1.02 * Dj + 1e-9)
+    h = np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1).mean()
+    assert np.all(D <= 1.02 * Dj + h)
+    far = Dj > 20 * h
+    assert np.all(D[far] <= 1.02 * Dj[far])
     assert np.all(D[src, range(len(src))] == 0)
     # pyFM's pure-Python heat method with the same operators (its constant is fixed by the
     # minimum instead of the source, and its Poisson solve uses the singular W directly).

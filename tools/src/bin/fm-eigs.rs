@@ -44,13 +44,17 @@ struct Args {
     /// input carries its own mass.
     #[arg(long, value_name = "KIND")]
     mass: Option<String>,
-    /// Residual tolerance: ||W phi - lambda M phi||_{M^-1} <= tol (lambda_k + s) for every pair.
-    #[arg(long, default_value_t = 1e-10)]
+    /// Residual tolerance of the shift-inverted problem, ||T x - theta x|| <= tol theta
+    /// (ARPACK's test; bounds ||A^-1 (W phi - lambda M phi)||_M <= tol, A = W + s M).
+    #[arg(long, default_value_t = 1e-12)]
     tol: f64,
     /// Block size of the Krylov method (0 = automatic, 16). Use at least the largest expected
     /// eigenvalue multiplicity.
     #[arg(long, default_value_t = 0, hide = true)]
     block: usize,
+    /// Basis cap in vectors (0 = automatic: max(2k, k + 64)).
+    #[arg(long, default_value_t = 0, hide = true)]
+    max_basis: usize,
     /// Seed of the random start block.
     #[arg(long, default_value_t = 0x5eed_f00d, hide = true)]
     seed: u64,
@@ -121,6 +125,7 @@ fn body(args: &Args) -> Result<()> {
     let mut opts = EigsOptions::new(args.k);
     opts.tol = args.tol;
     opts.block = args.block;
+    opts.max_basis = args.max_basis;
     opts.seed = args.seed;
     opts.par_solve = faer::get_global_parallelism();
     if let Ok(v) = std::env::var("FM_PAR_GEMM") { let n: usize = v.parse().unwrap(); opts.par_gemm = if n > 1 { faer::Par::rayon(n) } else { faer::Par::Seq }; }

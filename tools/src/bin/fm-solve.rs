@@ -110,11 +110,11 @@ struct Args {
     #[arg(long, default_value = "auto", value_parser = ["auto", "lbfgs", "closed"])]
     method: String,
     /// L-BFGS stop: max |gradient| (pyFM/SciPy use 1e-5; tighter here so the energy is never above pyFM's).
-    #[arg(long, default_value_t = 1e-7, value_name = "TOL")]
+    #[arg(long, default_value_t = 1e-6, value_name = "TOL")]
     pgtol: f64,
     /// Drop descriptor recombinations with singular value below TOL * the largest (exact
     /// up to TOL^2 relative in the operator energies; 0 keeps all).
-    #[arg(long, default_value_t = 1e-10, value_name = "TOL")]
+    #[arg(long, default_value_t = 1e-7, value_name = "TOL")]
     reduce_tol: f64,
     /// L-BFGS iteration limit.
     #[arg(long, default_value_t = 20000, value_name = "N")]
