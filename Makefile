@@ -15,7 +15,7 @@ venv:
 	./scripts/setup_venv.sh
 
 demo: build
-	./scripts/demo.sh
+	bash scripts/demo.sh
 
 test: build venv test-rust test-python
 

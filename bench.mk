@@ -26,7 +26,10 @@ K_FINAL ?= 100
 # Orientation term of fm-solve / pyFM fit (pyFM's default 0).
 W_ORIENT ?= 0
 BENCH_BIN ?= $(BIN)
-BD := out/bench/$(DATASET)
+# Output root (e.g. BENCH_OUT=out/bench-orient for a run with other parameters: the rules do not
+# track parameters, so use another root or remove the folder when changing them).
+BENCH_OUT ?= out/bench
+BD := $(BENCH_OUT)/$(DATASET)
 DD := $(SHARED)/$(DATASET)
 TIMED := scripts/timed.sh
 PYFM_ENV := env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE
@@ -68,7 +71,8 @@ endif
 bench-pairs: $(BD)/summary.md
 
 $(BD)/summary.md: $(BENCH_REPORTS) scripts/bench_summary.py
-	$(PY) scripts/bench_summary.py $(BD) --dataset $(DATASET) --bin $(BENCH_BIN) --pairs $(BENCH_PAIRS)
+	$(PY) scripts/bench_summary.py $(BD) --dataset $(DATASET) --bin $(BENCH_BIN) --pairs $(BENCH_PAIRS) \
+	    --params "$(K_EIGS) eigenpairs, $(N_DESCR) WKS, solve k=$(K_SOLVE) w_orient=$(W_ORIENT), ZoomOut to $(K_FINAL)"
 
 # Per-shape stages (shared by all pairs of that shape).
 $(BD)/shape/%.L.npz: $(DD)/%.off

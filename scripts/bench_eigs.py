@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """Benchmark fm-laplace + fm-eigs against pyFM's TriMesh(...).process(k=...) (scipy eigsh,
-sigma=-0.01) on FAUST (6890 vertices) and on a ~250k-vertex refinement of it (every triangle split
+sigma=-0.01) on FAUST (6890 vertices) and on a ~172k-vertex refinement of it (every triangle split
 into s^2 by edge subdivision, written to a temporary OFF).
 
 pyFM is timed in a subprocess twice, pinned (OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1) and unpinned,
 and the faster is quoted (only pinned on the big mesh unless --unpinned-big). Our time is the wall
 time of `fm-laplace MESH | fm-eigs - -k K` as separate processes, with the peak RSS of fm-eigs.
 
-Usage: .venv/bin/python scripts/bench_eigs.py [--ks 100,200] [--subdiv 6] [--skip-big] [--repeat 1]
+Usage: .venv/bin/python scripts/bench_eigs.py [--ks 100,200] [--subdiv 5] [--skip-big] [--skip-pyfm-big]
 """
 import argparse
 import os
@@ -98,7 +98,7 @@ def subdivide(v, f, s):
     return verts, np.concatenate(faces)
 
 
-def time_ours(mesh, k, threads=0):
+def time_ours(mesh, k, threads=1):
     """Wall time of `fm-laplace mesh | fm-eigs - -k k`, and fm-eigs' peak RSS (MB)."""
     out = tempfile.NamedTemporaryFile(suffix=".npz", delete=False).name
     t = time.perf_counter()
@@ -160,7 +160,7 @@ def time_pyfm(mesh, k, pinned, timeout):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--ks", default="100,200")
-    ap.add_argument("--subdiv", type=int, default=6, help="split each FAUST triangle into s^2")
+    ap.add_argument("--subdiv", type=int, default=5, help="split each FAUST triangle into s^2 (5: 172k vertices)")
     ap.add_argument("--skip-big", action="store_true")
     ap.add_argument("--skip-pyfm-big", action="store_true")
     ap.add_argument("--unpinned-big", action="store_true", help="also time pyFM unpinned on the big mesh")
@@ -180,8 +180,8 @@ def main():
     for name, mesh in meshes:
         nv = int(open(mesh).read(200).split("\n")[1].split()[0])
         for k in ks:
-            ours, rss, ev, stats = time_ours(mesh, k)
-            ours1, rss1, _, _ = time_ours(mesh, k, threads=1)
+            ours1, rss1, ev, stats = time_ours(mesh, k, threads=1)  # the default (sequential)
+            ours, rss, _, _ = time_ours(mesh, k, threads=2)
             big = name != "FAUST"
             res = {}
             if not (big and args.skip_pyfm_big):
@@ -207,7 +207,7 @@ def main():
             print(row, flush=True)
             print("   ", stats, flush=True)
     print()
-    print("| mesh | vertices | k | fm-laplace + fm-eigs, 2 threads (s) | same, 1 thread (s) | peak RSS fm-eigs (MB) "
+    print("| mesh | vertices | k | fm-laplace + fm-eigs --threads 2 (s) | same, default sequential (s) | peak RSS fm-eigs (MB) "
           "| pyFM pinned (s) | pyFM unpinned (s) | pyFM / ours (best vs best) | max rel. eigenvalue diff |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:

@@ -27,15 +27,18 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 
 def timed(args, env=None):
-    """Run a command; return (seconds, peak RSS in MB)."""
-    t = time.perf_counter()
-    p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-    _, status, ru = os.wait4(p.pid, 0)
-    dt = time.perf_counter() - t
-    err = p.stderr.read().decode()
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise RuntimeError(f"{args} failed: {err}")
-    return dt, ru.ru_maxrss / 1024.0
+    """Run a command; return (seconds, peak RSS in MB). The peak is measured by /usr/bin/time
+    (GNU time, %M): Python's own wait4 rusage would include the forked copy of this (large)
+    Python process before exec."""
+    with tempfile.NamedTemporaryFile("r", suffix=".time") as tf:
+        t = time.perf_counter()
+        r = subprocess.run(["/usr/bin/time", "-o", tf.name, "-f", "%M"] + list(args), stdout=subprocess.DEVNULL,
+                           stderr=subprocess.PIPE, env=env)
+        dt = time.perf_counter() - t
+        if r.returncode != 0:
+            raise RuntimeError(f"{args} failed: {r.stderr.decode()}")
+        kb = float(open(tf.name).read().split()[-1])
+    return dt, kb / 1024.0
 
 
 def load_off(p):

@@ -68,6 +68,7 @@ def main():
     ap.add_argument("--dataset", required=True)
     ap.add_argument("--bin", default="target/release")
     ap.add_argument("--pairs", nargs="+", required=True)
+    ap.add_argument("--params", default="100 eigenpairs, 100 WKS, solve k=50, ZoomOut to 100")
     a = ap.parse_args()
     bd = pathlib.Path(a.benchdir)
 
@@ -98,6 +99,7 @@ def main():
     summary = {
         "dataset": a.dataset,
         "n_pairs": n,
+        "params": a.params,
         "error": mean([r["error"] for r in rows]),
         "median": mean([r["median"] for r in rows]),
         "time_per_pair": st_ours,
@@ -124,7 +126,7 @@ def main():
     if r.returncode != 0:
         print("bench_summary.py: plotting failed", file=sys.stderr)
 
-    md = [f"### {a.dataset}: {n} pairs (K_EIGS=100 eigenpairs, 100 WKS, solve k=50, ZoomOut to 100)", ""]
+    md = [f"### {a.dataset}: {n} pairs ({a.params})", ""]
     if have_pyfm:
         md += [
             f"Mean geodesic error (x100): **fmtools {100 * summary['error']:.3f}**, pyFM {100 * summary['pyfm_error']:.3f}.",

@@ -81,7 +81,7 @@ impl EigsOptions {
             shift: None,
             seed: 0x5eed_f00d,
             max_restarts: 500,
-            par_solve: faer::get_global_parallelism(),
+            par_solve: Par::Seq,
             par_gemm: Par::Seq,
         }
     }
@@ -262,15 +262,18 @@ fn orthonormalize(
         // r1 row i stays 0: this direction of W_in is dropped (it is numerically in span(V)).
     }
 
-    // Second Gram-Schmidt pass on Q (twice if random vectors came in): Q = V C2 + Q2.
-    let mut c2 = gs_pass(v, q.as_mut(), metric, par);
-    if !deflated.is_empty() {
-        let c3 = gs_pass(v, q.as_mut(), metric, par);
-        c2 = &c2 + &c3;
-    }
-    // W_in = V (C1 + C2 R1) + Q2 R1
-    if v.ncols() > 0 {
-        matmul(c.as_mut(), Accum::Add, c2.as_ref(), r1.as_ref(), 1.0, par);
+    // Second Gram-Schmidt pass on Q: Q = V C2 + Q2 ("twice is enough", Giraud et al. 2005).
+    // It is skipped when no column lost more than half its squared norm in the first pass (then
+    // one pass already leaves orthogonality at rounding level: the DGKS criterion), and done twice
+    // when random vectors came in.
+    let min_ratio = (0..b).map(|i| g1[(i, i)] / g0[(i, i)].max(f64::MIN_POSITIVE)).fold(f64::INFINITY, f64::min);
+    let passes = if !deflated.is_empty() { 2 } else if min_ratio > 0.5 { 0 } else { 1 };
+    for _ in 0..passes {
+        let c2 = gs_pass(v, q.as_mut(), metric, par);
+        // W_in = V (C1 + C2 R1) + Q2 R1
+        if v.ncols() > 0 {
+            matmul(c.as_mut(), Accum::Add, c2.as_ref(), r1.as_ref(), 1.0, par);
+        }
     }
     // Q2 = Q3 R2 (Cholesky-QR, twice if not yet orthonormal to rounding).
     let r2 = chol_qr(&mut q, metric, par)?;
@@ -787,6 +790,23 @@ mod tests {
     }
 
     #[test]
+    fn more_components_than_the_block_size() {
+        // 20 separate spheres: the zero eigenvalue has multiplicity 20 > block 16.
+        let parts: Vec<Mesh> = (0..20).map(|i| crate::primitives::translated(&icosphere(1), [3.0 * i as f64, 0.0, 0.0])).collect();
+        let mesh = crate::primitives::disjoint_union(&parts); // 840 vertices
+        let e = run(&mesh, 26, MassKind::Barycentric);
+        assert!(!e.stats.dense);
+        assert!(e.evals[..20].iter().all(|v| v.abs() < 1e-8), "{:?}", &e.evals[..21]);
+        assert!(e.evals[20] > 1.0, "{:?}", &e.evals[..21]);
+        // Sign convention: the entry of largest |value| is positive.
+        for j in 0..26 {
+            let col: Vec<f64> = (0..e.evecs.nrows()).map(|i| e.evecs[(i, j)]).collect();
+            let imax = (0..col.len()).max_by(|&a, &b| col[a].abs().total_cmp(&col[b].abs())).unwrap();
+            assert!(col[imax] > 0.0);
+        }
+    }
+
+    #[test]
     fn isolated_vertex_and_small_dense() {
         let mut mesh = icosphere(2); // 162 vertices: dense path
         mesh.vertices.push([5.0, 5.0, 5.0]);
@@ -815,27 +835,6 @@ mod tests {
         let (de, _) = dense_eigs(&w, &mm, 30).unwrap();
         for i in 0..30 {
             assert!((de[i] - it.evals[i]).abs() < 1e-9 * (1.0 + de[i]), "{i}: {} vs {}", de[i], it.evals[i]);
-        }
-    }
-}
-#[cfg(test)]
-mod debug_tests {
-    use super::*;
-    #[test]
-    #[ignore]
-    fn debug_residuals() {
-        let bytes = std::fs::read("/work/shared/data/faust_6890/tr_reg_000.off").unwrap();
-        let mesh = crate::mesh_io::read_mesh(&bytes, "a.off").unwrap();
-        let lap = crate::laplacian::laplacian(&mesh, crate::laplacian::MassKind::Barycentric).unwrap();
-        let e = laplacian_eigs(&lap, &EigsOptions::new(100), &mut |_| {}).unwrap();
-        let n = mesh.n_vertices();
-        let m = lap.mass.lumped();
-        let mut wx = Mat::zeros(n, 100);
-        sparse_dense_matmul(wx.as_mut(), Accum::Replace, lap.stiffness.as_ref(), e.evecs.as_ref(), 1.0, Par::Seq);
-        let win = e.evals[99] + e.stats.shift;
-        for j in 0..100 {
-            let r: f64 = (0..n).map(|i| (wx[(i, j)] - e.evals[j] * m[i] * e.evecs[(i, j)]).powi(2) / m[i]).sum::<f64>().sqrt();
-            eprintln!("{j} {:.6} {:.3e}", e.evals[j], r / win);
         }
     }
 }

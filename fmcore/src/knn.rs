@@ -408,3 +408,37 @@ mod tests {
         assert_eq!(nearest_kdtree3(&xs, &qs), vec![6, 0]);
     }
 }
+
+#[cfg(test)]
+mod bench {
+    use super::*;
+
+    /// Throughput of the brute engine at d = 100 on random data (run with
+    /// `cargo test --release -p fmcore --lib knn::bench -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn throughput_100d() {
+        for &(n, d) in &[(5000usize, 100usize), (20000, 100)] {
+            let mut s = 7u64;
+            let mut r = || {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            };
+            let x = Mat::from_fn(n, d, |_, _| r());
+            let q = Mat::from_fn(n, d, |_, _| r());
+            let mut best = f64::INFINITY;
+            for _ in 0..3 {
+                let t = std::time::Instant::now();
+                let p = nearest_brute(x.as_ref(), q.as_ref());
+                best = best.min(t.elapsed().as_secs_f64());
+                assert_eq!(p.len(), n);
+            }
+            println!(
+                "n = m = {n}, d = {d}, threads = {}: {best:.3} s, {:.0} queries/s, {:.3e} distances/s",
+                rayon::current_num_threads(),
+                n as f64 / best,
+                (n * n) as f64 / best
+            );
+        }
+    }
+}

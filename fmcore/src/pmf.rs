@@ -184,6 +184,40 @@ impl Neighbours {
         let r = self.ptr[i]..self.ptr[i + 1];
         (&self.idx[r.clone()], &self.dist[r])
     }
+    /// The transposed lists: row t holds the sources whose list contains t, sorted by distance.
+    /// (Heat-method distances are not exactly symmetric; the column-side scores use the
+    /// transposes so that both sides evaluate exactly the same S.)
+    fn transpose(&self) -> Neighbours {
+        let n = self.len();
+        let mut ptr = vec![0usize; n + 1];
+        for &t in &self.idx {
+            ptr[t as usize + 1] += 1;
+        }
+        for i in 0..n {
+            ptr[i + 1] += ptr[i];
+        }
+        let mut fill = ptr.clone();
+        let mut idx = vec![0u32; self.idx.len()];
+        let mut dist = vec![0f32; self.idx.len()];
+        for s in 0..n {
+            for p in self.ptr[s]..self.ptr[s + 1] {
+                let t = self.idx[p] as usize;
+                idx[fill[t]] = s as u32;
+                dist[fill[t]] = self.dist[p];
+                fill[t] += 1;
+            }
+        }
+        for t in 0..n {
+            let r = ptr[t]..ptr[t + 1];
+            let mut e: Vec<(u32, f32)> = idx[r.clone()].iter().copied().zip(dist[r.clone()].iter().copied()).collect();
+            e.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            for (k, (i, d)) in e.into_iter().enumerate() {
+                idx[ptr[t] + k] = i;
+                dist[ptr[t] + k] = d;
+            }
+        }
+        Neighbours { ptr, idx, dist }
+    }
     fn mean_len(&self) -> f64 {
         self.idx.len() as f64 / self.len().max(1) as f64
     }
@@ -238,11 +272,21 @@ fn truncate_row(col: &[f64], targets: &[usize], rmax: f64, cap: usize) -> Vec<(u
 
 /// One PMF space: neighbour lists over `points` (vertex ids) of one shape.
 struct Space {
+    /// Row i: the points j with their distance d(i -> j) (from source i), sorted.
     nb: Neighbours,
+    /// The transpose: row j: the sources i whose row contains j, with d(i -> j).
+    nbt: Neighbours,
     /// 3-D positions of the points (fallback matching).
     pos: Vec<[f64; 3]>,
     /// Absolute sigma = relative sigma * sqrt_area.
     sqrt_area: f64,
+}
+
+impl Space {
+    fn new(nb: Neighbours, pos: Vec<[f64; 3]>, sqrt_area: f64) -> Self {
+        let nbt = nb.transpose();
+        Space { nb, nbt, pos, sqrt_area }
+    }
 }
 
 /// Candidate rows of S for map `p` (N2 -> N1), plus optional must-have columns per row.
@@ -311,8 +355,10 @@ fn score_rows(
 /// [`score_rows`], accumulated from the other side). Returned as (row y, column x, score).
 fn score_cols(x: &Space, y: &Space, p: &[usize], sigma_rel: f64, truncate: f64, candidates: usize) -> Vec<Vec<(usize, f64)>> {
     let (s1, s2) = (sigma_rel * x.sqrt_area, sigma_rel * y.sqrt_area);
-    let (k1, end1) = x.nb.kernel(s1, truncate * s1);
-    let (k2, end2) = y.nb.kernel(s2, truncate * s2);
+    // Same entries as score_rows: S[y, x] = sum over y' in nb(y), x in nb(P(y')), i.e. over
+    // x' with x in nb(x') (= nbt(x)) and y with y' in nb(y) (= nbt(y')).
+    let (k1, end1) = x.nbt.kernel(s1, truncate * s1);
+    let (k2, end2) = y.nbt.kernel(s2, truncate * s2);
     let (n1, n2) = (x.nb.len(), y.nb.len());
     // Inverse of the map, CSR: rows y' with P(y') = x'.
     let mut inv_ptr = vec![0usize; n1 + 1];
@@ -333,14 +379,14 @@ fn score_cols(x: &Space, y: &Space, p: &[usize], sigma_rel: f64, truncate: f64, 
         .map_init(
             || (vec![0f64; n2], vec![false; n2], Vec::<usize>::new()),
             |(acc, mark, touched), xi| {
-                let (nx, _) = x.nb.row(xi);
-                let st1 = x.nb.ptr[xi];
+                let (nx, _) = x.nbt.row(xi);
+                let st1 = x.nbt.ptr[xi];
                 for (r, &xp) in nx[..end1[xi] - st1].iter().enumerate() {
                     let w1 = k1[st1 + r] as f64;
                     let xp = xp as usize;
                     for &yp in &inv[inv_ptr[xp]..inv_ptr[xp + 1]] {
-                        let (ny, _) = y.nb.row(yp);
-                        let st2 = y.nb.ptr[yp];
+                        let (ny, _) = y.nbt.row(yp);
+                        let st2 = y.nbt.ptr[yp];
                         for (q, &yv) in ny[..end2[yp] - st2].iter().enumerate() {
                             let yv = yv as usize;
                             if !mark[yv] {
@@ -534,7 +580,7 @@ pub fn pmf(mesh1: &Mesh, mesh2: &Mesh, p21: &[usize], params: &PmfParams) -> Res
         let build = |hg: &HeatGeodesic, mesh: &Mesh, sa: f64| {
             let mut rows = vec![Vec::new(); mesh.n_vertices()];
             for_each_distance_column(hg, &all, |k, col| rows[k] = truncate_row(col, &all, rmax(sa), params.max_neighbours));
-            Space { nb: Neighbours::from_rows(rows), pos: mesh.vertices.clone(), sqrt_area: sa }
+            Space::new(Neighbours::from_rows(rows), mesh.vertices.clone(), sa)
         };
         let x = build(&hg1, mesh1, sa1);
         let y = build(&hg2, mesh2, sa2);
@@ -581,8 +627,8 @@ pub fn pmf(mesh1: &Mesh, mesh2: &Mesh, p21: &[usize], params: &PmfParams) -> Res
         }
     });
     drop((hg1, hg2));
-    let x = Space { nb: Neighbours::from_rows(rows1), pos: q1.iter().map(|&v| mesh1.vertices[v]).collect(), sqrt_area: sa1 };
-    let y = Space { nb: Neighbours::from_rows(rows2), pos: q2.iter().map(|&v| mesh2.vertices[v]).collect(), sqrt_area: sa2 };
+    let x = Space::new(Neighbours::from_rows(rows1), q1.iter().map(|&v| mesh1.vertices[v]).collect(), sa1);
+    let y = Space::new(Neighbours::from_rows(rows2), q2.iter().map(|&v| mesh2.vertices[v]).collect(), sa2);
     report.mean_neighbours = [x.nb.mean_len(), y.nb.mean_len()];
     report.seconds_geodesic = t0.elapsed().as_secs_f64();
 

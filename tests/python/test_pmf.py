@@ -109,3 +109,54 @@ def test_geodesic_vs_pyfm_heat_and_dijkstra(tmp_path):
     rel = np.abs(D - P).max() / Dj.max()
     print("max |fm-geodesic - pyFM heat| / diameter:", rel)
     assert rel < 1e-3
+
+
+def write_off(path, v, f):
+    with open(path, "w") as fh:
+        fh.write(f"OFF\n{len(v)} {len(f)} 0\n")
+        fh.writelines(f"{x:.17g} {y:.17g} {z:.17g}\n" for x, y, z in v)
+        fh.writelines(f"3 {a} {b} {c}\n" for a, b, c in f)
+
+
+def test_pmf_matches_dense_scipy_reference(tmp_path):
+    """With every neighbour and every candidate kept, fm-pmf is exactly the dense PMF:
+    S = K2^T Pi K1^T (D[i, j] = d(j -> i) kernels, truncated at 3 sigma), maximised by SciPy's
+    linear_sum_assignment, sigma shrinking. Same objective at every iteration, same final map."""
+    import trimesh
+    from scipy.optimize import linear_sum_assignment
+
+    ico = trimesh.creation.icosphere(subdivisions=3)  # 642 vertices
+    v1, f = np.asarray(ico.vertices), np.asarray(ico.faces)
+    v2 = v1 * np.array([1.0, 0.8, 1.25])  # an ellipsoid: same connectivity
+    m1, m2 = tmp_path / "m1.off", tmp_path / "m2.off"
+    write_off(m1, v1, f)
+    write_off(m2, v2, f)
+    n = len(v1)
+    rng = np.random.default_rng(0)
+    p0 = np.arange(n)
+    sel = rng.choice(n, n // 3, replace=False)
+    p0[sel] = p0[rng.permutation(sel)]  # a noisy permutation
+    np.save(tmp_path / "p0.npy", p0.astype(np.int64))
+    out, rep = tmp_path / "p.npy", tmp_path / "r.json"
+    run([tool("fm-pmf"), str(m1), str(m2), str(tmp_path / "p0.npy"), "--sigma", "0.15", "--iters", "5",
+         "--neighbours", "100000", "--candidates", "100000", "-o", str(out), "--report", str(rep)])
+    p, r = np.load(out), json.load(open(rep))
+    run([tool("fm-geodesic"), str(m1), "--all", "-o", str(tmp_path / "D1.npy")])
+    run([tool("fm-geodesic"), str(m2), "--all", "-o", str(tmp_path / "D2.npy")])
+    D1, D2 = np.load(tmp_path / "D1.npy"), np.load(tmp_path / "D2.npy")
+    sa1, sa2 = np.sqrt(area(v1, f)), np.sqrt(area(v2, f))
+    q = p0.copy()
+    for it in r["iterations"]:
+        s1, s2 = it["sigma"] * sa1, it["sigma"] * sa2
+        K1 = np.where(D1 <= 3 * s1, np.exp(-D1 ** 2 / (2 * s1 ** 2)), 0.0)
+        K2 = np.where(D2 <= 3 * s2, np.exp(-D2 ** 2 / (2 * s2 ** 2)), 0.0)
+        S = K2.T @ K1[:, q].T  # S[y, x] = sum_y' K2[y', y] K1[x, q[y']]
+        rows, cols = linear_sum_assignment(S, maximize=True)
+        q = cols
+        obj = S[rows, cols].sum()
+        print(f"sigma {it['sigma']:.4f}: objective fm-pmf {it['score']:.6f} SciPy {obj:.6f}")
+        assert abs(it["score"] - obj) <= 1e-5 * obj
+    assert np.array_equal(np.sort(p), np.arange(n))
+    assert (p == q).mean() > 0.99
+    # and the map got better: mean distance to the truth on mesh 1
+    assert D1[p, np.arange(n)].mean() < 0.5 * D1[p0, np.arange(n)].mean()

@@ -127,9 +127,11 @@ fn body(args: &Args) -> Result<()> {
     opts.block = args.block;
     opts.max_basis = args.max_basis;
     opts.seed = args.seed;
-    opts.par_solve = faer::get_global_parallelism();
-    if let Ok(v) = std::env::var("FM_PAR_GEMM") { let n: usize = v.parse().unwrap(); opts.par_gemm = if n > 1 { faer::Par::rayon(n) } else { faer::Par::Seq }; }
-    if let Ok(v) = std::env::var("FM_PAR_SOLVE") { let n: usize = v.parse().unwrap(); opts.par_solve = if n > 1 { faer::Par::rayon(n) } else { faer::Par::Seq }; }
+    // Threads: measured on the shared 2-core machine (docs/eigs.md), Par::rayon(2) made the block
+    // solves 3-4x and the skinny re-orthogonalisation GEMMs 4x slower than Par::Seq, so the
+    // solver is sequential unless --threads N >= 2 is given explicitly (then the solves use N).
+    opts.par_solve = if args.common.threads >= 2 { faer::Par::rayon(args.common.threads) } else { faer::Par::Seq };
+    opts.par_gemm = faer::Par::Seq;
     let progress = Progress::new(TOOL, quiet);
     let eig = laplacian_eigs(&lap, &opts, &mut |msg| progress.update(msg)).map_err(|e| e.context(name))?;
     progress.done();
