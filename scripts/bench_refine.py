@@ -15,8 +15,8 @@ p2p conversion of a 100x100 map (pyFM FM_to_p2p). Ours: one CLI process per task
 .npz reading included. pyFM: in a child process, timed around the call only (imports and loading
 not counted, which favours pyFM), once with OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 and once
 unpinned; the faster is quoted. On the 62k pair pyFM's ZoomOut at step 1 would take ~20 min, so it
-runs there with --step 10 (8 iterations) for both sides unless --full is given; ours also runs
-the full step-1 schedule. Accuracy: mean geodesic error x100 (normalised by sqrt(area)) of both
+runs there with --step 10 (8 iterations) for both sides, and pyFM only pinned (one run), unless
+--full is given (then also pyFM unpinned, and our full step-1 schedule). Accuracy: mean geodesic error x100 (normalised by sqrt(area)) of both
 final maps and their agreement.
 """
 import argparse
@@ -64,10 +64,11 @@ print(json.dumps(dt))
 """
 
 
-def pyfm_time(s1, s2, c, task, arg, out):
+def pyfm_time(s1, s2, c, task, arg, out, pinned_only=False):
     base = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")}
     res = []
-    for env in (dict(base, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1"), base):
+    envs = [dict(base, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")] + ([] if pinned_only else [base])
+    for env in envs:
         r = subprocess.run([sys.executable, "-c", PYFM_WORKER, str(s1), str(s2), str(c), task, str(arg), str(out)],
                            check=True, capture_output=True, env=env)
         res.append(json.loads(r.stdout))
@@ -179,7 +180,7 @@ def run_case(name, s1, s2, c20, gt, d, full, big):
     rows = []
     x2, x1 = gt
     tasks = [("zoomout", 1 if (full or not big) else 10), ("icp", 10), ("p2p", 100)]
-    if big:
+    if big and full:
         tasks.insert(1, ("zoomout_ours_step1", 1))
     for task, arg in tasks:
         if task == "p2p":
@@ -199,7 +200,7 @@ def run_case(name, s1, s2, c20, gt, d, full, big):
             rows.append(dict(case=name, task="zoomout 20->100 step 1 (ours only)", ours_s=round(t_o, 3), err_ours=round(100 * e, 3)))
             print(rows[-1], flush=True)
             continue
-        t_p = pyfm_time(s1, s2, cin, task, arg, pp)
+        t_p = pyfm_time(s1, s2, cin, task, arg, pp, pinned_only=big and not full)
         po_, pp_ = np.load(po), np.load(pp)
         label = {"zoomout": f"zoomout 20->100 step {arg}", "icp": "icp 10 it (k=20)", "p2p": "p2p k=100"}[task]
         row = dict(case=name, task=label, ours_s=round(t_o, 3), pyfm_s=round(t_p, 3), speedup=round(t_p / t_o, 1),

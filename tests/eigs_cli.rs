@@ -83,6 +83,11 @@ fn bad_inputs() {
     std::fs::write(&bad, "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n").unwrap();
     fails_with(&[bad.to_str().unwrap(), "-k", "1", "-o", os], 1, "bad.off");
     // A Laplacian .npz input refuses --mass.
+    let lap = d.join("L.npz");
+    let st = Command::new(env!("CARGO_BIN_EXE_fm-laplace")).args([offs, "-o", lap.to_str().unwrap()]).status().unwrap();
+    assert!(st.success());
+    fails_with(&[lap.to_str().unwrap(), "-k", "3", "--mass", "full", "-o", os], 2, "--mass applies to mesh inputs only");
+    // A spectrum is not a Laplacian.
     let spec = d.join("s.npz");
     assert!(Command::new(EIGS).args([offs, "-k", "3", "-o", spec.to_str().unwrap()]).status().unwrap().success());
     fails_with(&[spec.to_str().unwrap(), "-k", "3", "-o", os], 1, "not an fm-laplace archive");

@@ -227,6 +227,7 @@ fn orthonormalize(
     metric: &Metric,
     rng: &mut Rng,
     par: Par,
+    locked: usize,
 ) -> Result<(Mat<f64>, Mat<f64>)> {
     let b = w.ncols();
     let n = w.nrows();
@@ -268,11 +269,17 @@ fn orthonormalize(
     // when random vectors came in.
     let min_ratio = (0..b).map(|i| g1[(i, i)] / g0[(i, i)].max(f64::MIN_POSITIVE)).fold(f64::INFINITY, f64::min);
     let passes = if !deflated.is_empty() { 2 } else if min_ratio > 0.5 { 0 } else { 1 };
+    // The leading `locked` columns of V are converged eigenvectors of T: T V_j is orthogonal to
+    // them up to their residuals (u^T T v = theta u^T v + r_u^T v), so one pass against them is
+    // enough and the second pass runs over the active columns only (unless random vectors came in).
+    let skip = if deflated.is_empty() { locked.min(v.ncols()) } else { 0 };
+    let va = v.subcols(skip, v.ncols() - skip);
     for _ in 0..passes {
-        let c2 = gs_pass(v, q.as_mut(), metric, par);
+        let c2 = gs_pass(va, q.as_mut(), metric, par);
         // W_in = V (C1 + C2 R1) + Q2 R1
-        if v.ncols() > 0 {
-            matmul(c.as_mut(), Accum::Add, c2.as_ref(), r1.as_ref(), 1.0, par);
+        if va.ncols() > 0 {
+            let rows = va.ncols();
+            matmul(c.as_mut().subrows_mut(skip, rows), Accum::Add, c2.as_ref(), r1.as_ref(), 1.0, par);
         }
     }
     // Q2 = Q3 R2 (Cholesky-QR, twice if not yet orthonormal to rounding).
@@ -575,13 +582,14 @@ fn krylov_schur(
     let mut h = Mat::<f64>::zeros(mmax + b, mmax + b);
     let mut w = Mat::<f64>::zeros(n, b);
     rng.fill(w.as_mut());
-    orthonormalize(v.as_ref().subcols(0, 0), &mut w, metric, &mut rng, pg)?;
+    orthonormalize(v.as_ref().subcols(0, 0), &mut w, metric, &mut rng, pg, 0)?;
     v.as_mut().subcols_mut(0, b).copy_from(&w);
     // Columns 0..l locked, l..m active (expanded), m..m+b the pending block.
     let (mut l, mut m) = (0usize, 0usize);
     let mut locked_theta: Vec<f64> = Vec::new();
     // Kept basis size after a restart.
     let keep_total = ((k + mmax) / 2).max(k + b).min(mmax - b);
+    let mut since_rr = 0usize;
 
     loop {
         // Expand by one block.
@@ -592,17 +600,21 @@ fn krylov_schur(
             stats.solves += b;
             stats.t_solve += ts.elapsed().as_secs_f64();
             let to = Instant::now();
-            let (c, r) = orthonormalize(v.as_ref().subcols(0, m + b), &mut w, metric, &mut rng, pg)?;
+            let (c, r) = orthonormalize(v.as_ref().subcols(0, m + b), &mut w, metric, &mut rng, pg, l)?;
             h.as_mut().submatrix_mut(0, m, m + b, b).copy_from(&c);
             h.as_mut().submatrix_mut(m + b, m, b, b).copy_from(&r);
             v.as_mut().subcols_mut(m + b, b).copy_from(&w);
             m += b;
             stats.t_orth += to.elapsed().as_secs_f64();
-            if m - l < k - l + b && m + b <= mmax {
+            since_rr += 1;
+            // Rayleigh-Ritz when the basis is full, else every second block once it can hold
+            // the wanted pairs.
+            if m + b <= mmax && (m < k + b || since_rr < 2) {
                 continue;
             }
         }
         // Rayleigh-Ritz on the active part.
+        since_rr = 0;
         let tr = Instant::now();
         let kw = k - l;
         let nact = m - l;

@@ -23,8 +23,10 @@ use rayon::prelude::*;
 const QUERY_BLOCK: usize = 256;
 /// Data points per GEMM (rows of the score block): 1024 x 256 f32 = 1 MiB, inside L2.
 const DATA_BLOCK: usize = 1024;
-/// More candidates than this within the rounding window: fall back to an exact scan for that query.
-const MAX_CANDIDATES: usize = 32;
+/// More candidates than this within the rounding window (only with massively duplicated
+/// points): stop collecting and fall back to an exact scan for that query. Dense sampling
+/// (60k-vertex meshes) routinely gives tens to a few hundred candidates, which are cheap to check.
+const MAX_CANDIDATES: usize = 4096;
 /// Unit roundoff of f32.
 const U32: f64 = f32::EPSILON as f64 * 0.5;
 
@@ -256,7 +258,7 @@ pub fn nearest_brute(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
                     best: f32::INFINITY,
                     thresh: f32::INFINITY,
                     window: window(qn64[q0 + i]),
-                    cands: Vec::with_capacity(4),
+                    cands: Vec::with_capacity(8),
                     overflow: false,
                 })
                 .collect();
@@ -381,7 +383,7 @@ mod tests {
         assert_eq!(nearest_brute(x.as_ref(), q.as_ref()), vec![0, 1, 1]);
         assert_eq!(nearest_naive(x.as_ref(), q.as_ref()), vec![0, 1, 1]);
         // Many identical points: the candidate list overflows, the exact fall-back decides.
-        let x = Mat::from_fn(500, 4, |_, _| 0.25);
+        let x = Mat::from_fn(5000, 4, |_, _| 0.25);
         let q = rand_mat(10, 4, 9);
         assert_eq!(nearest_brute(x.as_ref(), q.as_ref()), vec![0; 10]);
     }

@@ -20,9 +20,14 @@
 //!   kept only below `truncate * sigma_0` and for at most `max_neighbours` nearest vertices per
 //!   vertex, as f32 (the kernel is a truncated Gaussian, and a k-nearest-neighbour kernel when the
 //!   cap binds);
-//! * S is accumulated row by row over `y' in N(y)`, `x in N(P(y'))`, and only the `candidates`
-//!   best columns of each row are kept, plus the previous permutation (so the LAP is always
-//!   feasible); the LAP is [`crate::assignment::solve_sparse`] on `max_x S[y,x] - S[y,x]`.
+//! * S is accumulated row by row over `y' in N(y)`, `x in N(P(y'))` ([`score_rows`]) and column
+//!   by column over the transposed lists ([`score_cols`], exactly the same entries); the
+//!   `candidates` best columns of each row and the `candidates` best rows of each column are kept,
+//!   plus the previous permutation (so the LAP is always feasible). The column side matters: rows
+//!   alone leave columns (vertices of shape 1 that the map misses) without candidates. The LAP is
+//!   [`crate::assignment::solve_sparse`] on `max_x S[y,x] - S[y,x]`. With every neighbour and
+//!   candidate kept this is exactly the dense PMF (tests/python/test_pmf.py checks it against
+//!   SciPy's `linear_sum_assignment` on the dense S).
 //! * When the input map is not a bijection (first iteration), a feasible fallback matching is
 //!   added with score 0: greedy on the candidate scores, then each left-over row to the nearest
 //!   (Euclidean) left-over column from its current image. The LAP uses those edges only when the

@@ -6,7 +6,7 @@ use clap::Parser;
 use faer::Mat;
 use fmcore::descriptors::{self as ds, Kind, Params};
 use fmcore::error::FmError;
-use fmtools::{check_binary_stdout, display_name, read_index_vec, read_spectrum, run, warn, write_matrix, CommonArgs};
+use fmtools::{check_binary_stdout, display_name, read_index_vec, read_spectrum, run, write_matrix, CommonArgs};
 
 const TOOL: &str = "fm-descriptors";
 
@@ -83,12 +83,8 @@ fn main() {
                 }
                 k
             }
-            None => {
-                if spec.k() < 128 && args.kind != "none" {
-                    warn(TOOL, args.common.quiet, &format!("{sname}: only {} eigenpairs stored, using all (pyFM default 128)", spec.k()));
-                }
-                spec.k().min(128)
-            }
+            // pyFM's k_descr = 128, or all the stored pairs when fewer.
+            None => spec.k().min(128),
         };
         let landmarks = match &args.landmarks {
             Some(p) => {
