@@ -28,7 +28,8 @@
 //! solved in closed form (course section 2.4.4): row i solves
 //! `(mu_d A' A'^T + Diag(Lw_i')) c_i'^T = mu_d A' (b_i - C_i0 a_0)^T` (primes: without index 0).
 //! Otherwise L-BFGS ([`crate::lbfgs`]) with the analytic gradient, an exact line search (the energy
-//! is quadratic) and a Jacobi preconditioner (the Hessian diagonal).
+//! is quadratic) and a Sylvester preconditioner (`C -> C Q1 + Q2 C + mean(Lw) C`, inverted in the
+//! eigenbases of Q1 and Q2), which about halves the iterations against plain or Jacobi ones.
 
 use crate::error::{FmError, Result};
 use crate::lbfgs::{self, LineSearch};
@@ -172,16 +173,6 @@ fn sub_assign(m: &mut Mat<f64>, b: MatRef<'_, f64>) {
             m[(i, j)] -= b[(i, j)];
         }
     }
-}
-
-fn max_entry(m: &Mat<f64>) -> f64 {
-    let mut x = f64::MIN;
-    for j in 0..m.ncols() {
-        for i in 0..m.nrows() {
-            x = x.max(m[(i, j)]);
-        }
-    }
-    x
 }
 
 fn all_finite(m: &Mat<f64>) -> bool {
@@ -433,7 +424,8 @@ impl Quadratic {
         0.5 * e + self.c0
     }
 
-    /// Diagonal of the Hessian (Jacobi preconditioner).
+    /// Diagonal of the Hessian (a Jacobi preconditioner; the solver uses the Sylvester one).
+    #[cfg(test)]
     fn hess_diag(&self) -> Mat<f64> {
         let (k1, k2) = (self.k1, self.k2);
         let mut d = Mat::from_fn(k2, k1, |i, j| self.q1[(j, j)] + self.q2[(i, i)] + self.lw[(i, j)]);
@@ -450,6 +442,26 @@ impl Quadratic {
         }
         d
     }
+}
+
+/// Eigenbases of Q1, Q2 and the denominators of the Sylvester preconditioner.
+fn sylvester_precond(q: &Quadratic) -> Option<(Mat<f64>, Mat<f64>, Mat<f64>)> {
+    let e1 = q.q1.self_adjoint_eigen(Side::Lower).ok()?;
+    let e2 = q.q2.self_adjoint_eigen(Side::Lower).ok()?;
+    let (l1, l2) = (e1.S().column_vector(), e2.S().column_vector());
+    let mut lw_mean = 0.0;
+    for j in 0..q.k1 {
+        for i in 0..q.k2 {
+            lw_mean += q.lw[(i, j)];
+        }
+    }
+    lw_mean /= (q.k1 * q.k2) as f64;
+    let lmax = (0..q.k1).map(|j| l1[j]).fold(0.0f64, f64::max) + (0..q.k2).map(|i| l2[i]).fold(0.0f64, f64::max) + lw_mean;
+    if !(lmax > 0.0) || !lmax.is_finite() {
+        return None;
+    }
+    let den = Mat::from_fn(q.k2, q.k1, |i, j| (l2[i] + l1[j] + lw_mean).max(1e-10 * lmax));
+    Some((e1.U().to_owned(), e2.U().to_owned(), den))
 }
 
 fn op_term(c: MatRef<'_, f64>, x: &[Mat<f64>], y: &[Mat<f64>]) -> f64 {
@@ -649,19 +661,29 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
                 }
                 e
             };
-            let pre: Option<Vec<f64>> = if opts.precondition {
-                let d = quad.hess_diag();
-                let mut v = vec![1.0; n];
-                let dmax = max_entry(&d);
+            // Preconditioner: the Sylvester part of the Hessian, C -> C Q1 + Q2 C + mean(Lw) C,
+            // inverted exactly in the eigenbases of Q1, Q2 (Q1 = U1 L1 U1^T, Q2 = U2 L2 U2^T):
+            // P^-1 R = U2 [(U2^T R U1) ./ (l2_i + l1_j + mean Lw)] U1^T, first column kept at 0.
+            let syl = if opts.precondition { sylvester_precond(&quad) } else { None };
+            let apply = |r: &[f64], out: &mut [f64]| {
+                let (u1, u2, den) = syl.as_ref().unwrap();
+                let mut rm = Mat::from_fn(k2, k1, |i, j| if j == 0 { 0.0 } else { r[j * k2 + i] });
+                let t = mm(u2.transpose(), rm.as_ref());
+                let mut t = mm(t.as_ref(), u1.as_ref());
                 for j in 0..k1 {
                     for i in 0..k2 {
-                        v[j * k2 + i] = d[(i, j)].max(1e-12 * dmax);
+                        t[(i, j)] /= den[(i, j)];
                     }
                 }
-                Some(v)
-            } else {
-                None
+                let z = mm(u2.as_ref(), t.as_ref());
+                rm = mm(z.as_ref(), u1.transpose());
+                for j in 0..k1 {
+                    for i in 0..k2 {
+                        out[j * k2 + i] = if j == 0 { 0.0 } else { rm[(i, j)] };
+                    }
+                }
             };
+            let pre: Option<lbfgs::Precond<'_>> = if syl.is_some() { Some(&apply) } else { None };
             let lopts = lbfgs::Options {
                 m: 10,
                 pgtol: opts.pgtol,
@@ -672,7 +694,7 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
                 refresh: 50,
             };
             let x0v: Vec<f64> = (0..n).map(|t| x0[(t % k2, t / k2)]).collect();
-            let rep = lbfgs::minimize(fg, x0v, pre.as_deref(), &lopts);
+            let rep = lbfgs::minimize(fg, x0v, pre, &lopts);
             let c = Mat::from_fn(k2, k1, |i, j| rep.x[j * k2 + i]);
             (c, "l-bfgs", rep.n_iter, rep.n_eval, rep.converged, rep.message.to_string())
         }

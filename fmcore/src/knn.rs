@@ -21,8 +21,9 @@ use rayon::prelude::*;
 
 /// Queries per parallel task (columns of the score block).
 const QUERY_BLOCK: usize = 256;
-/// Data points per GEMM (rows of the score block): 1024 x 256 f32 = 1 MiB, inside L2.
-const DATA_BLOCK: usize = 1024;
+/// Data points per GEMM (rows of the score block): 512 x 256 f32 = 512 KiB, well inside L2
+/// (measured: 512 beat 256 and 1024 by 5-10 % on ZoomOut at 5k).
+const DATA_BLOCK: usize = 512;
 /// More candidates than this within the rounding window (only with massively duplicated
 /// points): stop collecting and fall back to an exact scan for that query. Dense sampling
 /// (60k-vertex meshes) routinely gives tens to a few hundred candidates, which are cheap to check.

@@ -73,9 +73,21 @@ fn max_abs(a: &[f64]) -> f64 {
     a.iter().fold(0.0, |m, v| m.max(v.abs()))
 }
 
+/// A preconditioner: `apply(r, out)` writes `P^-1 r` for a symmetric positive definite P
+/// approximating the Hessian (the initial inverse Hessian is `gamma P^-1`).
+pub type Precond<'a> = &'a dyn Fn(&[f64], &mut [f64]);
+
+/// Diagonal preconditioner `P = Diag(d)` (entries <= 0 treated as 1).
+pub fn diagonal(d: &[f64]) -> impl Fn(&[f64], &mut [f64]) + '_ {
+    move |r: &[f64], out: &mut [f64]| {
+        for i in 0..r.len() {
+            out[i] = if d[i] > 0.0 { r[i] / d[i] } else { r[i] };
+        }
+    }
+}
+
 /// Minimise `f`, given as `fg(x, grad) -> f(x)` (writes the gradient), from `x0`.
-/// `precond`: optional positive diagonal D approximating the Hessian (H0 = gamma D^-1).
-pub fn minimize<F>(mut fg: F, x0: Vec<f64>, precond: Option<&[f64]>, opts: &Options) -> Report
+pub fn minimize<F>(mut fg: F, x0: Vec<f64>, precond: Option<Precond<'_>>, opts: &Options) -> Report
 where
     F: FnMut(&[f64], &mut [f64]) -> f64,
 {
@@ -84,7 +96,7 @@ where
     let mut g = vec![0.0; n];
     let mut f = fg(&x, &mut g);
     let mut n_eval = 1;
-    let dinv: Option<Vec<f64>> = precond.map(|d| d.iter().map(|&v| if v > 0.0 { 1.0 / v } else { 1.0 }).collect());
+    let mut pbuf = vec![0.0; n];
     let mut s_hist: Vec<Vec<f64>> = Vec::new();
     let mut y_hist: Vec<Vec<f64>> = Vec::new();
     let mut rho: Vec<f64> = Vec::new();
@@ -125,8 +137,11 @@ where
                 *v -= a * yi;
             }
         }
-        match &dinv {
-            Some(di) => d.iter_mut().zip(di).for_each(|(v, w)| *v *= gamma * w),
+        match precond {
+            Some(p) => {
+                p(&d, &mut pbuf);
+                d.iter_mut().zip(&pbuf).for_each(|(v, w)| *v = gamma * w);
+            }
             None => d.iter_mut().for_each(|v| *v *= gamma),
         }
         for i in 0..h {
@@ -204,8 +219,11 @@ where
         }
         let sy = dot(&s, &y);
         if sy > 1e-300 {
-            let yhy = match &dinv {
-                Some(di) => y.iter().zip(di).map(|(v, w)| v * v * w).sum::<f64>(),
+            let yhy = match precond {
+                Some(p) => {
+                    p(&y, &mut pbuf);
+                    dot(&y, &pbuf)
+                }
                 None => dot(&y, &y),
             };
             gamma = sy / yhy;
@@ -388,7 +406,8 @@ mod tests {
         let r1 = minimize(fg, vec![0.0; n], None, &exact);
         let r2 = minimize(fg, vec![0.0; n], None, &Options { pgtol: 1e-5, ..base.clone() });
         let diag: Vec<f64> = (0..n).map(|i| h(i, i)).collect();
-        let r3 = minimize(fg, vec![0.0; n], Some(&diag), &exact);
+        let pre = diagonal(&diag);
+        let r3 = minimize(fg, vec![0.0; n], Some(&pre), &exact);
         for r in [&r1, &r2, &r3] {
             assert!(r.converged, "{}", r.message);
             let mut g = vec![0.0; n];
