@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import pathlib
+import resource
 import statistics
 import subprocess
 import sys
@@ -46,16 +47,17 @@ def pyfm_times(specs, repeat):
         m1, m2 = pyfm_mesh(s1), pyfm_mesh(s2)
         row = []
         for _, pre, fit, _, _ in CONFIGS:
-            td, tf = [], []
+            td, tf, cf = [], [], []
             for _ in range(repeat):
                 fm = FunctionalMapping(m1, m2)
                 t = time.perf_counter()
                 fm.compute_spectral_descriptors(**pre)
                 td.append(time.perf_counter() - t)
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 fm.fit(**fit)
                 tf.append(time.perf_counter() - t)
-            row.append((statistics.median(td), statistics.median(tf)))
+                cf.append(time.process_time() - c)
+            row.append((statistics.median(td), statistics.median(tf), statistics.median(cf)))
         out.append(row)
     return out
 
@@ -89,16 +91,18 @@ def main():
     for pi, ((p, q), (s1, s2)) in enumerate(zip(pairs, specs)):
         for ci, (name, _, _, dargs, sargs) in enumerate(CONFIGS):
             d1, d2, c = tmp / "d1.npy", tmp / "d2.npy", tmp / "C.npy"
-            td, ts, tin = [], [], []
+            td, ts, tin, tc = [], [], [], []
             for _ in range(a.repeat):
                 t = time.perf_counter()
                 subprocess.run([str(BIN / "fm-descriptors"), s1, "-o", str(d1), *dargs], check=True)
                 subprocess.run([str(BIN / "fm-descriptors"), s2, "-o", str(d2), *dargs], check=True)
                 td.append(time.perf_counter() - t)
-                t = time.perf_counter()
+                t, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
                 subprocess.run([str(BIN / "fm-solve"), s1, s2, "--descr1", str(d1), "--descr2", str(d2),
                                 "--report", str(tmp / "r.json"), "-o", str(c), *sargs], check=True)
                 ts.append(time.perf_counter() - t)
+                c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                tc.append(c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime)
                 tin.append(json.loads((tmp / "r.json").read_text())["seconds"])
             rep = json.loads((tmp / "r.json").read_text())
             pd = min(py[l][pi][ci][0] for l in py)
@@ -108,6 +112,9 @@ def main():
             print(f"  descriptors: pyFM {pd*1e3:7.1f} ms   ours {md*1e3:7.1f} ms   ratio {pd/md:5.1f}x")
             print(f"  solve:       pyFM {pf*1e3:7.1f} ms   ours {ms*1e3:7.1f} ms (solver {mi*1e3:.1f} ms, "
                   f"{rep['iterations']} it, rank {rep['rank']})   ratio {pf/ms:5.1f}x (solver only {pf/mi:5.1f}x)")
+            pc = min(py[l][pi][ci][2] for l in py)
+            mc = statistics.median(tc)
+            print(f"  solve CPU time: pyFM {pc*1e3:7.1f} ms   ours {mc*1e3:7.1f} ms   ratio {pc/mc:5.1f}x")
             print("  pyFM fit 1 thread / unpinned: " + " / ".join(f"{py[l][pi][ci][1]*1e3:.1f} ms" for l in py))
 
 

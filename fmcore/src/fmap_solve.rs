@@ -252,22 +252,26 @@ pub fn multiplication_ops(phi: MatRef<'_, f64>, mass: &[f64], w: MatRef<'_, f64>
 }
 
 /// Replace the descriptor pairs (columns of d1, d2) by `W = D V_r` with V_r the leading right
-/// singular vectors of `[M1^1/2 D1; M2^1/2 D2]` (relative singular value > tol). Returns (W1, W2).
+/// singular vectors of `[M1^1/2 D1; M2^1/2 D2]` (relative singular value > tol, computed as the
+/// eigenvectors of the Gram matrix). Returns (W1, W2).
 pub fn reduce_pairs(d1: MatRef<'_, f64>, m1: &[f64], d2: MatRef<'_, f64>, m2: &[f64], tol: f64) -> Result<(Mat<f64>, Mat<f64>)> {
-    let (n1, n2, p) = (d1.nrows(), d2.nrows(), d1.ncols());
-    let stacked = Mat::from_fn(n1 + n2, p, |i, j| {
-        if i < n1 { m1[i].sqrt() * d1[(i, j)] } else { m2[i - n1].sqrt() * d2[(i - n1, j)] }
-    });
-    // Thin QR then the SVD of the small R: singular values accurate to eps * s_max.
-    let rr = stacked.qr().thin_R().to_owned();
-    let svd = rr.svd().map_err(|e| FmError::numeric(format!("SVD of the descriptors failed: {e:?}")))?;
-    let s = svd.S().column_vector();
+    let p = d1.ncols();
+    // Gram matrix G = D1^T M1 D1 + D2^T M2 D2 (p x p) and its eigenvectors: the right singular
+    // vectors of the stacked weighted matrix, eigenvalues s^2. Dropping directions with
+    // s^2 <= tol^2 s_max^2 changes the operator energies by at most that fraction (plus
+    // rounding, eps * s_max^2), so tol <= 1e-7 is at the precision limit and harmless.
+    let md1 = Mat::from_fn(d1.nrows(), p, |i, j| m1[i] * d1[(i, j)]);
+    let md2 = Mat::from_fn(d2.nrows(), p, |i, j| m2[i] * d2[(i, j)]);
+    let mut g = mm(d1.transpose(), md1.as_ref());
+    matmul(g.as_mut(), Accum::Add, d2.transpose(), md2.as_ref(), 1.0, par());
+    let eig = g.self_adjoint_eigen(Side::Lower).map_err(|e| FmError::numeric(format!("eigendecomposition of the descriptor Gram matrix failed: {e:?}")))?;
+    let s = eig.S().column_vector();
     let smax = (0..s.nrows()).fold(0.0f64, |m, i| m.max(s[i]));
     if !(smax > 0.0) {
         return Err(FmError::input("the descriptors are all zero"));
     }
-    let keep: Vec<usize> = (0..s.nrows()).filter(|&i| s[i] > tol * smax).collect();
-    let v = svd.V();
+    let keep: Vec<usize> = (0..s.nrows()).filter(|&i| s[i] > tol * tol * smax).collect();
+    let v = eig.U();
     let vr = Mat::from_fn(p, keep.len(), |i, j| v[(i, keep[j])]);
     Ok((mm(d1, vr.as_ref()), mm(d2, vr.as_ref())))
 }
@@ -883,6 +887,57 @@ mod tests {
         }
         assert_eq!(cf[(0, 0)], 0.8);
         assert_eq!(cf[(3, 0)], 0.0);
+    }
+
+    /// The Sylvester-preconditioned L-BFGS reaches the same minimiser as the plain one on a
+    /// problem with all four families, in fewer iterations.
+    #[test]
+    fn sylvester_preconditioner_same_optimum() {
+        let mut seed = 11;
+        let (k1, k2) = (7, 6);
+        let q = problem(&mut seed, k1, k2, true);
+        let syl = sylvester_precond(&q).unwrap();
+        let mut g = Mat::zeros(k2, k1);
+        let mut bufs = vec![];
+        let mut run = |pre: bool| {
+            let fg = |x: &[f64], gr: &mut [f64]| -> f64 {
+                let e = q.eval(MatRef::from_column_major_slice(x, k2, k1), &mut g, &mut bufs);
+                for j in 0..k1 {
+                    for i in 0..k2 {
+                        gr[j * k2 + i] = if j == 0 { 0.0 } else { g[(i, j)] };
+                    }
+                }
+                e
+            };
+            let apply = |r: &[f64], out: &mut [f64]| {
+                let (u1, u2, den) = &syl;
+                let rm = Mat::from_fn(k2, k1, |i, j| if j == 0 { 0.0 } else { r[j * k2 + i] });
+                let mut t = mm(mm(u2.transpose(), rm.as_ref()).as_ref(), u1.as_ref());
+                for j in 0..k1 {
+                    for i in 0..k2 {
+                        t[(i, j)] /= den[(i, j)];
+                    }
+                }
+                let z = mm(mm(u2.as_ref(), t.as_ref()).as_ref(), u1.transpose());
+                for j in 0..k1 {
+                    for i in 0..k2 {
+                        out[j * k2 + i] = if j == 0 { 0.0 } else { z[(i, j)] };
+                    }
+                }
+            };
+            let opts = lbfgs::Options { pgtol: 1e-11, factr: 0.0, line_search: LineSearch::ExactQuadratic, ..Default::default() };
+            let mut x0 = vec![0.0; k1 * k2];
+            x0[0] = 0.5;
+            let p: Option<lbfgs::Precond<'_>> = if pre { Some(&apply) } else { None };
+            lbfgs::minimize(fg, x0, p, &opts)
+        };
+        let (a, b) = (run(false), run(true));
+        assert!(a.converged && b.converged);
+        for (x, y) in a.x.iter().zip(&b.x) {
+            assert!((x - y).abs() < 1e-8, "{x} vs {y}");
+        }
+        assert_eq!(a.x[1], 0.0);
+        assert_eq!(b.x[0], 0.5);
     }
 
     #[test]

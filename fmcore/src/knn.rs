@@ -206,13 +206,13 @@ pub fn nearest_brute(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
     // X' Q'^T = ||x||^2 - 2 X Q^T (the scaling by -2 is exact in binary floating point).
     let mut xf = Mat::<f32>::zeros(n, d + 1);
     let mut qf = Mat::<f32>::zeros(m, d + 1);
-    for k in 0..d {
+    for (k, &mk) in mu.iter().enumerate() {
         let (xc, qc) = (data.col(k), queries.col(k));
         for (o, v) in xf.col_as_slice_mut(k).iter_mut().zip(xc.iter()) {
-            *o = (v - mu[k]) as f32;
+            *o = (v - mk) as f32;
         }
         for (o, v) in qf.col_as_slice_mut(k).iter_mut().zip(qc.iter()) {
-            *o = (v - mu[k]) as f32;
+            *o = (v - mk) as f32;
         }
     }
     let mut xn64 = vec![0.0f64; n];

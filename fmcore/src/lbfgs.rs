@@ -1,7 +1,7 @@
 //! Limited-memory BFGS (Nocedal & Wright, "Numerical Optimization", 2nd ed., Alg. 7.4 two-loop
 //! recursion and Alg. 7.5), written here rather than taken from a crate: the functional map
-//! energy needs only ~150 lines, an optional diagonal preconditioner (the initial inverse
-//! Hessian `H0 = gamma D^-1`) and an exact line search for quadratic objectives, which the
+//! energy needs only ~150 lines, an optional preconditioner (the initial inverse Hessian
+//! `H0 = gamma P^-1`, P given as a closure) and an exact line search for quadratic objectives, which the
 //! general-purpose crates (argmin, liblbfgs ports) do not offer; it also keeps the dependency
 //! tree small.
 //!

@@ -23,6 +23,8 @@ Output .npz: evals (k,) ascending, evecs (n, k) float64 with Phi^T M Phi = I, ma
 areas, vertices (n,3) and faces (m,3) when known. Vertices with zero mass (isolated) are left out of the \
 problem and get 0 in every eigenvector (warning). Sign convention: the entry of largest |value| of each \
 eigenvector is positive; within repeated eigenvalues the basis is arbitrary (the subspace is not).\n\n\
+Threads: sequential by default (parallel solves and GEMMs measured slower on a shared 2-core machine); \
+--threads N with N >= 2 runs the sparse solves on N threads.\n\n\
 In Python: s = np.load('spec.npz'); s['evals'], s['evecs']  (pyFM: mesh.eigenvalues, mesh.eigenvectors)",
     after_help = "Examples:\n  \
 fm-eigs tr_reg_000.off -k 100 -o spec.npz\n  \

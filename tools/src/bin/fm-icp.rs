@@ -58,7 +58,7 @@ fn main() {
 
 fn body(a: &Args) -> Result<()> {
     if let Some(t) = a.tol {
-        if !(t >= 0.0) {
+        if t.is_nan() || t < 0.0 {
             return Err(fmcore::FmError::usage(format!("--tol must be a non-negative number, got {t}")));
         }
     }
