@@ -20,7 +20,9 @@ def pyfm_spectrum(mesh_path, k):
     mesh_path = str(mesh_path)
     m = TriMesh.load(mesh_path)
     m.process(k)
-    out = _CACHE / f"{pathlib.Path(mesh_path).stem}_{k}.npz"
+    # Name by parent folder and stem: faust_6890/tr_reg_000 and faust_r_5k/tr_reg_000 differ.
+    pp = pathlib.Path(mesh_path)
+    out = _CACHE / f"{pp.parent.name}_{pp.stem}_{k}.npz"
     np.savez(
         out,
         evals=m.eigenvalues,
