@@ -180,6 +180,21 @@ impl Metric<'_> {
     }
 }
 
+/// Number of connected components of the graph of the nonzero off-diagonal entries of `w`.
+fn pattern_components(w: &SparseColMat<usize, f64>) -> usize {
+    let n = w.nrows();
+    let mut d = crate::geodesic::Dsu::new(n);
+    let (cp, ri, v) = (w.symbolic().col_ptr(), w.symbolic().row_idx(), w.val());
+    for j in 0..n {
+        for p in cp[j]..cp[j + 1] {
+            if ri[p] != j && v[p] != 0.0 {
+                d.union(ri[p], j);
+            }
+        }
+    }
+    (0..n).filter(|&i| d.find(i) == i).count()
+}
+
 /// One pass of block classical Gram-Schmidt: C = V^T B W, W -= V C. Returns C (m x b).
 /// The product is formed as (B W)^T V (b x m), the fast orientation for skinny W.
 fn gs_pass(v: MatRef<'_, f64>, mut w: MatMut<'_, f64>, metric: &Metric, par: Par) -> Mat<f64> {
@@ -435,7 +450,17 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
     }
     let mut stats = EigsStats { n_active: na, removed_vertices: removed, shift, ..Default::default() };
 
-    let b = if opts.block == 0 { 16.min(k.max(4)) } else { opts.block };
+    // Block size: 8 is fastest on connected meshes (FAUST k = 100: 0.36 s vs 0.44 s with 16);
+    // a block Krylov method resolves exact multiplicities up to about the block size, and a mesh
+    // with c components has the eigenvalue 0 (and, for c copies of one shape, every eigenvalue)
+    // c times, so disconnected meshes get a block of at least min(c, 64) (and at least 16).
+    let b = if opts.block == 0 {
+        let c = pattern_components(&w);
+        let b = if c <= 1 { 8 } else { c.clamp(16, 64) };
+        b.min(k.max(4))
+    } else {
+        opts.block
+    };
     let mut mmax = if opts.max_basis == 0 { (2 * k).max(k + 4 * b) } else { opts.max_basis.max(k + 2 * b) };
     stats.block = b;
 

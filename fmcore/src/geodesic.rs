@@ -49,23 +49,23 @@ fn is_degenerate(p: [[f64; 3]; 3]) -> bool {
     !(a2 > 2.0 * 1e-12 * l2) || !a2.is_finite()
 }
 
-/// Union-find with path halving and union by size.
-struct Dsu {
+/// Union-find with path halving and union by size (also used by the eigensolver).
+pub(crate) struct Dsu {
     parent: Vec<usize>,
     size: Vec<usize>,
 }
 impl Dsu {
-    fn new(n: usize) -> Self {
+    pub(crate) fn new(n: usize) -> Self {
         Dsu { parent: (0..n).collect(), size: vec![1; n] }
     }
-    fn find(&mut self, mut x: usize) -> usize {
+    pub(crate) fn find(&mut self, mut x: usize) -> usize {
         while self.parent[x] != x {
             self.parent[x] = self.parent[self.parent[x]];
             x = self.parent[x];
         }
         x
     }
-    fn union(&mut self, a: usize, b: usize) {
+    pub(crate) fn union(&mut self, a: usize, b: usize) {
         let (mut a, mut b) = (self.find(a), self.find(b));
         if a == b {
             return;

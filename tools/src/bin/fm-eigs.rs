@@ -50,7 +50,7 @@ struct Args {
     /// (ARPACK's test; bounds ||A^-1 (W phi - lambda M phi)||_M <= tol, A = W + s M).
     #[arg(long, default_value_t = 1e-12)]
     tol: f64,
-    /// Block size of the Krylov method (0 = automatic, 16). Use at least the largest expected
+    /// Block size of the Krylov method (0 = automatic: 8, or at least 16 and the number of components for disconnected meshes). Use at least the largest expected
     /// eigenvalue multiplicity.
     #[arg(long, default_value_t = 0, hide = true)]
     block: usize,
