@@ -86,15 +86,7 @@ pub fn read_spectrum(path: &str) -> Result<Spectrum> {
 
 /// A 2-D (or 1-D, as one column) finite f64 matrix from `.npy` (or whitespace-separated text).
 pub fn read_matrix(path: &str) -> Result<Mat<f64>> {
-    let bytes = read_bytes(path)?;
-    let name = display_name(path);
-    let arr = if fmcore::array_io::is_npy(&bytes) {
-        read_npy_f64(&bytes).map_err(|e| e.context(name))?
-    } else {
-        parse_text_matrix(&bytes).map_err(|e| e.context(name))?
-    };
-    check_finite(&arr.data, "array").map_err(|e| e.context(name))?;
-    arr.to_mat("array").map_err(|e| e.context(name))
+    read_matrix_1d(path).map(|(m, _)| m)
 }
 
 /// Like [`read_matrix`], also telling whether the input was a 1-D `.npy` array (so a tool can
