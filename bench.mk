@@ -55,8 +55,10 @@ ifeq ($(PYFM),1)
 BENCH_REPORTS += $(foreach p,$(BENCH_PAIRS),$(BD)/pair/$(p)/pyfm_report.json)
 endif
 
-# Keep every intermediate (the chain of pattern rules would otherwise delete them).
-.SECONDARY:
+# Keep every intermediate (the chain of pattern rules would otherwise delete them). Not
+# `.SECONDARY:` without prerequisites: that makes the per-pair reports secondary too, and a
+# missing report is then never built when summary.md exists (e.g. a second run with more PAIRS).
+.PRECIOUS: $(BD)/shape/% $(BD)/pair/%
 .DELETE_ON_ERROR:
 
 .PHONY: bench bench-pairs
