@@ -245,7 +245,9 @@ pub fn read_npy_i64(bytes: &[u8]) -> Result<Array<i64>> {
 // ---------------------------------------------------------------------------------------------
 // Writing
 
-fn npy_header(descr: &str, fortran: bool, shape: &[usize]) -> Vec<u8> {
+/// An NPY v1.0 header for raw little-endian data that follows it (for writers that stream their
+/// own data, e.g. f32 distance matrices).
+pub fn npy_header(descr: &str, fortran: bool, shape: &[usize]) -> Vec<u8> {
     let shape_txt = match shape.len() {
         0 => "()".to_string(),
         1 => format!("({},)", shape[0]),

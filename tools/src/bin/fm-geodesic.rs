@@ -37,21 +37,6 @@ struct Args {
     common: CommonArgs,
 }
 
-/// `.npy` v1.0 header (little-endian, Fortran order).
-fn npy_header(descr: &str, shape: (usize, usize)) -> Vec<u8> {
-    let dict = format!("{{'descr': '{descr}', 'fortran_order': True, 'shape': ({}, {}), }}", shape.0, shape.1);
-    let unpadded = 10 + dict.len() + 1;
-    let pad = (64 - unpadded % 64) % 64;
-    let hlen = dict.len() + pad + 1;
-    let mut out = Vec::with_capacity(10 + hlen);
-    out.extend_from_slice(b"\x93NUMPY\x01\x00");
-    out.extend_from_slice(&(hlen as u16).to_le_bytes());
-    out.extend_from_slice(dict.as_bytes());
-    out.extend(std::iter::repeat_n(b' ', pad));
-    out.push(b'\n');
-    out
-}
-
 fn main() {
     let args = Args::parse();
     args.common.init();
@@ -99,7 +84,7 @@ fn main() {
             );
         }
         let s = sources.len();
-        let mut out = npy_header(if args.f32 { "<f4" } else { "<f8" }, (n, s));
+        let mut out = fmcore::array_io::npy_header(if args.f32 { "<f4" } else { "<f8" }, true, &[n, s]);
         out.reserve(n * s * if args.f32 { 4 } else { 8 });
         // Column blocks, so --all never holds more than one block of f64 besides the output.
         let block = (args.batch * 8).max(1);
