@@ -168,28 +168,53 @@ fn dense_sap<'a, F: Fn(usize) -> &'a [f64]>(nr: usize, nc: usize, row: F) -> Res
             i = row4col[j];
         }
 
-        // Dual update (Crouse 2016, alg. 4, steps after the search).
-        u[cur] += min_val;
-        for &i in sr.iter().skip(1) {
-            u[i] += min_val - spc[col4row[i]];
-        }
-        for &j in &sc_list {
-            v[j] -= min_val - spc[j];
-        }
-        // Flip the alternating path.
-        let mut j = sink;
-        loop {
-            let i = path[j];
-            row4col[j] = i;
-            let prev = col4row[i];
-            col4row[i] = j;
-            if i == cur {
-                break;
-            }
-            j = prev;
-        }
+        let tree = Tree { rows: &sr, cols: &sc_list, dist: &spc, path: &path };
+        update_duals_and_augment(cur, sink, min_val, &tree, &mut u, &mut v, &mut col4row, &mut row4col);
     }
     Ok(col4row)
+}
+
+/// The shortest-path tree of one augmentation: rows reached (`rows[0]` is the free row),
+/// scanned columns, the path cost to each column and its predecessor row.
+struct Tree<'a> {
+    rows: &'a [usize],
+    cols: &'a [usize],
+    dist: &'a [f64],
+    path: &'a [usize],
+}
+
+/// After a shortest augmenting path from the free row `cur` to the free column `sink` of
+/// length `min_val`: the dual update (Crouse 2016, alg. 4) and the flip of the alternating path.
+/// Shared by the dense and the sparse solver.
+#[allow(clippy::too_many_arguments)]
+fn update_duals_and_augment(
+    cur: usize,
+    sink: usize,
+    min_val: f64,
+    t: &Tree<'_>,
+    u: &mut [f64],
+    v: &mut [f64],
+    col4row: &mut [usize],
+    row4col: &mut [usize],
+) {
+    u[cur] += min_val;
+    for &i in t.rows.iter().skip(1) {
+        u[i] += min_val - t.dist[col4row[i]];
+    }
+    for &j in t.cols {
+        v[j] -= min_val - t.dist[j];
+    }
+    let mut j = sink;
+    loop {
+        let i = t.path[j];
+        row4col[j] = i;
+        let prev = col4row[i];
+        col4row[i] = j;
+        if i == cur {
+            break;
+        }
+        j = prev;
+    }
 }
 
 /// A sparse cost matrix in CSR form: row `i` allows columns `col_idx[row_ptr[i]..row_ptr[i+1]]`
@@ -399,24 +424,8 @@ pub fn solve_sparse(c: &SparseCost) -> Result<Vec<usize>> {
             i = row4col[j];
         }
 
-        u[cur] += min_val;
-        for &i in sr.iter().skip(1) {
-            u[i] += min_val - dist[col4row[i]];
-        }
-        for &j in &sc_list {
-            v[j] -= min_val - dist[j];
-        }
-        let mut j = sink;
-        loop {
-            let i = path[j];
-            row4col[j] = i;
-            let prev = col4row[i];
-            col4row[i] = j;
-            if i == cur {
-                break;
-            }
-            j = prev;
-        }
+        let tree = Tree { rows: &sr, cols: &sc_list, dist: &dist, path: &path };
+        update_duals_and_augment(cur, sink, min_val, &tree, &mut u, &mut v, &mut col4row, &mut row4col);
     }
     Ok(col4row)
 }
