@@ -90,6 +90,18 @@ fn body(args: &Args) -> Result<()> {
             return Err(FmError::usage("--mass applies to mesh inputs only (the Laplacian .npz carries its mass)"));
         }
         let (lap, mesh) = laplacian_from_npz(bytes).map_err(|e| e.context(name))?;
+        // A mesh input has had its clean-up warnings (zero-area faces, zero-mass vertices)
+        // printed by clean_mesh below; an .npz only tells us about zero-mass vertices.
+        if lap.info.zero_mass_vertices > 0 {
+            warn(
+                TOOL,
+                quiet,
+                &format!(
+                    "{name}: {} vertices with zero mass (isolated) are left out of the eigenproblem (their eigenvector entries are 0)",
+                    lap.info.zero_mass_vertices
+                ),
+            );
+        }
         (lap, mesh)
     } else {
         let kind: MassKind = args.mass.as_deref().unwrap_or("barycentric").parse()?;
@@ -100,9 +112,6 @@ fn body(args: &Args) -> Result<()> {
             warn(TOOL, quiet, &format!("{name}: {w}"));
         }
         let lap = laplacian(&mesh, kind).map_err(|e| e.context(name))?;
-        if lap.info.degenerate_faces > 0 {
-            warn(TOOL, quiet, &format!("{name}: {} zero-area faces add nothing to W and M", lap.info.degenerate_faces));
-        }
         (lap, Some(mesh))
     };
     if let Some(m) = &mesh {
@@ -113,16 +122,6 @@ fn body(args: &Args) -> Result<()> {
                 lap.stiffness.nrows()
             )));
         }
-    }
-    if lap.info.zero_mass_vertices > 0 {
-        warn(
-            TOOL,
-            quiet,
-            &format!(
-                "{name}: {} vertices with zero mass (isolated) are left out of the eigenproblem (their eigenvector entries are 0)",
-                lap.info.zero_mass_vertices
-            ),
-        );
     }
     let mut opts = EigsOptions::new(args.k);
     opts.tol = args.tol;
