@@ -631,7 +631,7 @@ mod tests {
     fn timing() {
         let mut rng = Rng(2024);
         for &n in &[1000usize, 2000, 5000] {
-            let mut pts = |rng: &mut Rng| -> Vec<[f64; 3]> {
+            let pts = |rng: &mut Rng| -> Vec<[f64; 3]> {
                 (0..n)
                     .map(|_| {
                         let (z, t) = (2.0 * rng.unif() - 1.0, 2.0 * std::f64::consts::PI * rng.unif());

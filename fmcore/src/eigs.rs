@@ -614,7 +614,6 @@ fn krylov_schur(
     let mut locked_theta: Vec<f64> = Vec::new();
     // Kept basis size after a restart.
     let keep_total = ((k + mmax) / 2).max(k + b).min(mmax - b);
-    let mut since_rr = 0usize;
 
     loop {
         // Expand by one block.
@@ -631,15 +630,14 @@ fn krylov_schur(
             v.as_mut().subcols_mut(m + b, b).copy_from(&w);
             m += b;
             stats.t_orth += to.elapsed().as_secs_f64();
-            since_rr += 1;
-            // Rayleigh-Ritz when the basis is full, else every second block once it can hold
-            // the wanted pairs.
-            if m + b <= mmax && (m < k + b || since_rr < 2) {
+            // Rayleigh-Ritz only when the basis is full (as ARPACK): checking every second block
+            // found convergence at most 16 solves earlier but cost 3x the dense eigensolves
+            // (FAUST 6890: k = 100 0.41 -> 0.33 s, k = 200 0.89 -> 0.67 s).
+            if m + b <= mmax {
                 continue;
             }
         }
         // Rayleigh-Ritz on the active part.
-        since_rr = 0;
         let tr = Instant::now();
         let kw = k - l;
         let nact = m - l;

@@ -143,9 +143,19 @@ fn par() -> Par {
     faer::get_global_parallelism()
 }
 
+/// Parallelism for an (m x k) (k x n) product: sequential below ~2M multiply-adds, where waking
+/// the other threads costs more than it saves (the k x k products of the solver).
+fn par_for(m: usize, k: usize, n: usize) -> Par {
+    if m.saturating_mul(k).saturating_mul(n) < 1 << 21 {
+        Par::Seq
+    } else {
+        par()
+    }
+}
+
 fn mm(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
     let mut c = Mat::<f64>::zeros(a.nrows(), b.ncols());
-    matmul(c.as_mut(), Accum::Replace, a, b, 1.0, par());
+    matmul(c.as_mut(), Accum::Replace, a, b, 1.0, par_for(a.nrows(), a.ncols(), b.ncols()));
     c
 }
 
@@ -472,7 +482,7 @@ fn op_term(c: MatRef<'_, f64>, x: &[Mat<f64>], y: &[Mat<f64>]) -> f64 {
     let mut e = 0.0;
     for (a, b) in x.iter().zip(y) {
         let mut d = mm(c, a.as_ref());
-        matmul(d.as_mut(), Accum::Add, b.as_ref(), c, -1.0, par());
+        matmul(d.as_mut(), Accum::Add, b.as_ref(), c, -1.0, par_for(b.nrows(), b.ncols(), c.ncols()));
         e += 0.5 * fro2(d.as_ref());
     }
     e
@@ -624,8 +634,8 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
     for (x, y, m, sym) in [(dx, dy, mu[2], true), (ox, oy, mu[3], false)] {
         if m > 0.0 && !x.is_empty() {
             for (xi, yi) in x.iter().zip(&y) {
-                matmul(q1.as_mut(), Accum::Add, xi.as_ref(), xi.transpose(), m, par());
-                matmul(q2.as_mut(), Accum::Add, yi.transpose(), yi.as_ref(), m, par());
+                matmul(q1.as_mut(), Accum::Add, xi.as_ref(), xi.transpose(), m, par_for(xi.nrows(), xi.ncols(), xi.nrows()));
+                matmul(q2.as_mut(), Accum::Add, yi.transpose(), yi.as_ref(), m, par_for(yi.ncols(), yi.nrows(), yi.ncols()));
             }
             fams.push(Family::new(x, y, m, sym));
         }

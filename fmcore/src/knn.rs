@@ -27,30 +27,45 @@ const DATA_BLOCK: usize = 512;
 /// More candidates than this within the rounding window (only with massively duplicated
 /// points): stop collecting and fall back to an exact scan for that query. Dense sampling
 /// (60k-vertex meshes) routinely gives tens to a few hundred candidates, which are cheap to check.
-const MAX_CANDIDATES: usize = 4096;
+pub(crate) const MAX_CANDIDATES: usize = 4096;
 /// Unit roundoff of f32.
-const U32: f64 = f32::EPSILON as f64 * 0.5;
+pub(crate) const U32: f64 = f32::EPSILON as f64 * 0.5;
 
 /// Nearest data row for every query row (`data` is (n, d), `queries` (m, d), n >= 1).
-/// kiddo for d = 3 (and enough points), blocked GEMM otherwise.
+/// kiddo for d = 3 (and enough points), cluster-pruned GEMM ([`crate::knn_clustered`]) for
+/// large sets, blocked GEMM otherwise.
 pub fn nearest(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usize> {
     assert_eq!(data.ncols(), queries.ncols(), "nearest: dimension mismatch");
     if data.ncols() == 3 && data.nrows() >= 64 {
         let d: Vec<[f64; 3]> = (0..data.nrows()).map(|i| [data[(i, 0)], data[(i, 1)], data[(i, 2)]]).collect();
         let q: Vec<[f64; 3]> = (0..queries.nrows()).map(|i| [queries[(i, 0)], queries[(i, 1)], queries[(i, 2)]]).collect();
         nearest_kdtree3(&d, &q)
+    } else if data.nrows() >= crate::knn_clustered::MIN_POINTS_ONE_OFF {
+        crate::knn_clustered::nearest_clustered(data, queries)
     } else {
         nearest_brute(data, queries)
     }
 }
 
-/// Row-major copy (rows contiguous) of a column-major matrix.
-fn row_major(a: MatRef<'_, f64>) -> Vec<f64> {
+/// Column `k` of `a` as a slice (copied when the column is strided).
+pub(crate) fn col(a: MatRef<'_, f64>, k: usize) -> std::borrow::Cow<'_, [f64]> {
+    match a.col(k).try_as_col_major() {
+        Some(c) => std::borrow::Cow::Borrowed(c.as_slice()),
+        None => std::borrow::Cow::Owned(a.col(k).iter().copied().collect()),
+    }
+}
+
+/// Row-major copy of `a` (rows contiguous), by row blocks so the writes stay in cache.
+pub(crate) fn row_major(a: MatRef<'_, f64>) -> Vec<f64> {
     let (n, d) = a.shape();
     let mut out = vec![0.0; n * d];
-    for k in 0..d {
-        for (i, &v) in a.col(k).iter().enumerate() {
-            out[i * d + k] = v;
+    let cols: Vec<_> = (0..d).map(|k| col(a, k)).collect();
+    for i0 in (0..n).step_by(256) {
+        let i1 = (i0 + 256).min(n);
+        for (k, c) in cols.iter().enumerate() {
+            for i in i0..i1 {
+                out[i * d + k] = c[i];
+            }
         }
     }
     out
@@ -58,12 +73,12 @@ fn row_major(a: MatRef<'_, f64>) -> Vec<f64> {
 
 /// Squared distance summed directly, in f64, in coordinate order.
 #[inline]
-fn sqdist(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn sqdist(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
 
 /// Smallest-distance index among `cands` (ties: smallest index).
-fn exact_argmin(q: &[f64], xr: &[f64], d: usize, cands: impl Iterator<Item = usize>) -> usize {
+pub(crate) fn exact_argmin(q: &[f64], xr: &[f64], d: usize, cands: impl Iterator<Item = usize>) -> usize {
     let mut best = (f64::INFINITY, usize::MAX);
     for j in cands {
         let v = sqdist(q, &xr[j * d..(j + 1) * d]);
@@ -85,19 +100,19 @@ pub fn nearest_naive(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
 }
 
 /// Screening state of one query.
-struct QueryState {
+pub(crate) struct QueryState {
     /// Smallest f32 score seen.
-    best: f32,
+    pub(crate) best: f32,
     /// best + window: scores above this cannot be the argmin.
-    thresh: f32,
+    pub(crate) thresh: f32,
     /// 2 E(q), the rounding window.
-    window: f32,
-    cands: Vec<(f32, u32)>,
-    overflow: bool,
+    pub(crate) window: f32,
+    pub(crate) cands: Vec<(f32, u32)>,
+    pub(crate) overflow: bool,
 }
 
 /// Scores per chunk in [`chunk_mins`]: 8 AVX-512 vectors.
-const CHUNK: usize = 128;
+pub(crate) const CHUNK: usize = 128;
 
 /// Minimum of every `CHUNK`-long piece of `g` (the last one may be shorter) into `out`.
 #[inline(always)]
@@ -151,7 +166,7 @@ impl QueryState {
     /// Scan one block of f32 scores (s = ||x||^2 - 2 q.x for the data rows offset..);
     /// `mins` is scratch for the chunk minima.
     #[inline]
-    fn scan(&mut self, g: &[f32], offset: usize, mins: &mut [f32]) {
+    pub(crate) fn scan(&mut self, g: &[f32], offset: usize, mins: &mut [f32]) {
         let nch = g.len().div_ceil(CHUNK);
         let mins = &mut mins[..nch];
         chunk_mins(g, mins);
@@ -183,6 +198,15 @@ impl QueryState {
             }
         }
     }
+}
+
+/// Rounding window of the f32 scores s32 = ||x||^2 - 2 q.x for a query with ||q||^2 = `qn`
+/// against data rows of norm at most `r`, in dimension `d`. Rounding bound (Higham, Thm 3.5,
+/// with the f32 conversions of q and x and the final additions):
+/// |s32 - s| <= E = (d + 4) u (||x||^2 + 2 ||q|| ||x||). The window is 2E, doubled again for
+/// safety (it also covers the f64 rounding of the exact comparison), so it bounds |s32 - s| 4x over.
+pub(crate) fn rounding_window(d: usize, r: f64, qn: f64) -> f32 {
+    (4.0 * (d as f64 + 4.0) * U32 * (r * r + 2.0 * qn.sqrt() * r) * 1.01) as f32
 }
 
 /// Exact nearest neighbours by blocked f32 GEMM screening and f64 verification (module docs).
@@ -241,10 +265,7 @@ pub fn nearest_brute(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
     }
     qf.col_as_slice_mut(d).fill(1.0);
     let r = xn64.iter().cloned().fold(0.0, f64::max).sqrt();
-    // Rounding bound (Higham, Thm 3.5, with the f32 conversions of q and x and the final
-    // additions): |s32 - s| <= (d + 4) u (||x||^2 + 2 ||q|| ||x||). The window is 2E, and we
-    // double it again for safety (it also covers the f64 rounding of the exact comparison).
-    let window = |qn: f64| -> f32 { (4.0 * (d as f64 + 4.0) * U32 * (r * r + 2.0 * qn.sqrt() * r) * 1.01) as f32 };
+    let window = |qn: f64| -> f32 { rounding_window(d, r, qn) };
 
     let (xr, qr) = (row_major(data), row_major(queries));
     let starts: Vec<usize> = (0..m).step_by(QUERY_BLOCK).collect();

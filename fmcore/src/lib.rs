@@ -17,6 +17,7 @@ pub mod fmap_solve;
 pub mod formats;
 pub mod geodesic;
 pub mod knn;
+pub mod knn_clustered;
 pub mod laplacian;
 pub mod lbfgs;
 pub mod mesh;

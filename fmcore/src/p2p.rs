@@ -20,12 +20,21 @@
 use crate::assignment;
 use crate::error::{FmError, Result};
 use crate::knn;
+use crate::knn_clustered::ClusterIndex;
 use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, MatRef, Par};
+use faer::{Accum, Mat, MatRef};
 
 /// The two point clouds compared by fmap -> p2p: (data on shape 1 (n1, k), queries on shape 2
 /// (n2, k)). `phi1` and `phi2` may hold more columns than `C12` uses.
 pub fn embeddings(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<(Mat<f64>, Mat<f64>)> {
+    let t = transported(c12, phi1, phi2, adjoint)?;
+    let (k2, k1) = c12.shape();
+    Ok(if adjoint { (phi1.subcols(0, k1).to_owned(), t) } else { (t, phi2.subcols(0, k2).to_owned()) })
+}
+
+/// The transported side of [`embeddings`]: `Phi2 C12` (n2, k1) for the adjoint variant, else
+/// `Phi1 C12^T` (n1, k2); the other side is a plain slice of the basis.
+fn transported(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<Mat<f64>> {
     let (k2, k1) = c12.shape();
     if k1 > phi1.ncols() || k2 > phi2.ncols() {
         return Err(FmError::input(format!(
@@ -35,26 +44,51 @@ pub fn embeddings(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, 
         )));
     }
     let (p1, p2) = (phi1.subcols(0, k1), phi2.subcols(0, k2));
-    if adjoint {
-        // queries Phi2 C12 (n2, k1), data Phi1 (n1, k1)
+    let par = faer::get_global_parallelism();
+    Ok(if adjoint {
         let mut q = Mat::zeros(p2.nrows(), k1);
-        matmul(q.as_mut(), Accum::Replace, p2, c12, 1.0, Par::Seq);
-        Ok((p1.to_owned(), q))
+        matmul(q.as_mut(), Accum::Replace, p2, c12, 1.0, par);
+        q
     } else {
-        // data Phi1 C12^T (n1, k2), queries Phi2 (n2, k2)
         let mut x = Mat::zeros(p1.nrows(), k2);
-        matmul(x.as_mut(), Accum::Replace, p1, c12.transpose(), 1.0, Par::Seq);
-        Ok((x, p2.to_owned()))
-    }
+        matmul(x.as_mut(), Accum::Replace, p1, c12.transpose(), 1.0, par);
+        x
+    })
 }
 
 /// pyFM's `FM_to_p2p`: `p2p_21` (n2,) by exact nearest neighbours (module docs).
 pub fn fmap_to_p2p(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<Vec<usize>> {
+    fmap_to_p2p_indexed(c12, phi1, phi2, adjoint, None, None)
+}
+
+/// [`fmap_to_p2p`] with a cluster index of the two bases (built once by a refinement loop and
+/// reused at every iteration; the result is the same, only faster).
+/// `hint` (optional) is a guess of the answer, such as the previous iteration's map.
+pub fn fmap_to_p2p_indexed(
+    c12: MatRef<'_, f64>,
+    phi1: MatRef<'_, f64>,
+    phi2: MatRef<'_, f64>,
+    adjoint: bool,
+    index: Option<&ClusterIndex>,
+    hint: Option<&[usize]>,
+) -> Result<Vec<usize>> {
     if phi1.nrows() == 0 || phi2.nrows() == 0 {
         return Err(FmError::input("a spectrum has no vertices"));
     }
-    let (x, q) = embeddings(c12, phi1, phi2, adjoint)?;
-    Ok(knn::nearest(x.as_ref(), q.as_ref()))
+    let t = transported(c12, phi1, phi2, adjoint)?;
+    let (k2, k1) = c12.shape();
+    let (x, q) = if adjoint { (phi1.subcols(0, k1), t.as_ref()) } else { (t.as_ref(), phi2.subcols(0, k2)) };
+    Ok(match index {
+        Some(ix) if x.ncols() != 3 => ix.nearest_hinted(x, q, hint),
+        _ => knn::nearest(x, q),
+    })
+}
+
+/// The cluster index a refinement loop over these bases should use: `None` when the shapes are
+/// small enough for the brute engine.
+pub fn refinement_index(phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>) -> Option<ClusterIndex> {
+    (phi1.nrows() >= crate::knn_clustered::MIN_POINTS && phi2.nrows() >= 64 && phi1.ncols() >= 4)
+        .then(|| ClusterIndex::build(phi1, phi2))
 }
 
 /// Bijective fmap -> p2p (course 7.2): the permutation `p2p_21` minimising the summed squared
@@ -95,9 +129,15 @@ pub fn p2p_to_fmap(p2p_21: &[usize], phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64
         return Err(FmError::input(format!("point map entry {bad} out of range for shape 1 with {n1} vertices")));
     }
     // M2 Pi21 Phi1 (n2, k1), then Phi2^T times it.
-    let pulled = Mat::from_fn(n2, k1, |i, k| mass2[i] * phi1[(p2p_21[i], k)]);
+    let mut pulled = Mat::<f64>::zeros(n2, k1);
+    for k in 0..k1 {
+        let src = crate::knn::col(phi1, k);
+        for ((o, &j), &m) in pulled.col_as_slice_mut(k).iter_mut().zip(p2p_21).zip(mass2) {
+            *o = m * src[j];
+        }
+    }
     let mut c = Mat::zeros(k2, k1);
-    matmul(c.as_mut(), Accum::Replace, phi2.transpose(), pulled.as_ref(), 1.0, Par::Seq);
+    matmul(c.as_mut(), Accum::Replace, phi2.transpose(), pulled.as_ref(), 1.0, faer::get_global_parallelism());
     Ok(c)
 }
 

@@ -5,7 +5,7 @@
 //! variants that pass the mass `A2`, i.e. the M-weighted pseudo-inverse).
 
 use crate::error::{FmError, Result};
-use crate::p2p::{fmap_to_p2p, p2p_to_fmap};
+use crate::p2p::{fmap_to_p2p_indexed, p2p_to_fmap, refinement_index};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
@@ -65,9 +65,12 @@ pub fn icp(
     let max_it = if opt.iters == 0 { 10_000 } else { opt.iters };
     let mut cur = c12.to_owned();
     let mut it = 0;
+    let index = refinement_index(p1, p2);
+    let mut prev: Option<Vec<usize>> = None;
     while it < max_it {
-        let p2p = fmap_to_p2p(cur.as_ref(), p1, p2, opt.adjoint)?;
+        let p2p = fmap_to_p2p_indexed(cur.as_ref(), p1, p2, opt.adjoint, index.as_ref(), prev.as_deref())?;
         let c = procrustes(p2p_to_fmap(&p2p, p1, p2, mass2)?.as_ref())?;
+        prev = Some(p2p);
         it += 1;
         on_iter(it);
         let change = max_abs_diff(cur.as_ref(), c.as_ref());
@@ -120,11 +123,15 @@ pub fn zoomout(
     }
     let mut cur = c12.to_owned();
     let mut it = 0;
+    // Clusters of the final bases serve every iteration (see knn_clustered).
+    let index = if grow > 0 { refinement_index(phi1.subcols(0, k1 + grow), phi2.subcols(0, k2 + grow)) } else { None };
+    let mut prev: Option<Vec<usize>> = None;
     while cur.nrows().max(cur.ncols()) < k_final {
         let (c2, c1) = cur.shape();
         let s = step.min(k_final - c2.max(c1));
-        let p2p = fmap_to_p2p(cur.as_ref(), phi1, phi2, false)?;
+        let p2p = fmap_to_p2p_indexed(cur.as_ref(), phi1, phi2, false, index.as_ref(), prev.as_deref())?;
         cur = p2p_to_fmap(&p2p, phi1.subcols(0, c1 + s), phi2.subcols(0, c2 + s), mass2)?;
+        prev = Some(p2p);
         it += 1;
         on_iter(it, cur.nrows());
     }

@@ -1,0 +1,572 @@
+//! Exact nearest neighbours pruned by clusters, for the large point sets of spectral embeddings.
+//!
+//! The rows of `Phi1 C12^T` and of `Phi2` are samples of a surface mapped into R^k: the sets are
+//! intrinsically two-dimensional, so clusters of a few tens of points have small radii even in
+//! 100 dimensions, and the triangle inequality rules out almost every cluster for a query (on
+//! FAUST_r at k = 100, about 3 % of the point pairs stay candidates). The result is the same exact
+//! argmin as [`crate::knn::nearest_brute`] (squared distances summed in f64, ties to the smallest
+//! index): clustering only steers the work, never the answer.
+//!
+//! - [`ClusterIndex::build`] splits both point sets into clusters of about [`LEAF`] (data) and
+//!   [`QUERY_LEAF`] (queries) points by hierarchical k-means (farthest-point initialisation,
+//!   Lloyd iterations, splits of at most [`BRANCH`] parts, then a few global Lloyd sweeps). An
+//!   index built from one embedding serves any other embedding of the same points (ZoomOut and ICP
+//!   build it once from the eigenbases and reuse it at every iteration, whatever C12 is: distances
+//!   in `Phi1 C12^T` follow those in `Phi1` when C12 is near-orthogonal; when it is not, the
+//!   pruning is weaker but the result still exact).
+//! - [`ClusterIndex::nearest`]: data cluster p gets its mean c_p (rounded to f32) and radius
+//!   r_p = max ||x - c_p|| over its members (f64). For one cluster of queries, the scores of every
+//!   query against every centre come from one f32 GEMM (the augmented-score trick of the brute
+//!   engine, with its rounding window E): ||q - c_p||^2 >= ||q||^2 + s32_p - E. The exact distance
+//!   to the best member of the nearest centre's cluster bounds the nearest distance u(q) from
+//!   above, and cluster p can hold the nearest neighbour only if ||q - c_p|| - r_p <= u(q). The
+//!   union of the surviving clusters of the query cluster is screened by f32 GEMM and the
+//!   candidates compared with the exact f64 distance, as in the brute engine.
+
+use crate::knn::{self, col, exact_argmin, rounding_window, row_major, QueryState, CHUNK, U32};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef, Par};
+use rayon::prelude::*;
+
+/// Target data points per cluster (FAUST_r, k = 50..100: 16-24 is the flat optimum).
+pub const LEAF: usize = 20;
+/// Target queries per query cluster (one GEMM against the union of its candidates).
+pub const QUERY_LEAF: usize = 32;
+/// Most clusters made by one k-means split (the work of a split is s * g * d).
+const BRANCH: usize = 24;
+/// Lloyd iterations per split.
+const LLOYD_ITERS: usize = 4;
+/// Global Lloyd sweeps over all clusters after the hierarchy (when there are at most
+/// [`MAX_GLOBAL_CLUSTERS`]; each costs a GEMM of n x clusters x d).
+const GLOBAL_SWEEPS: usize = 2;
+const MAX_GLOBAL_CLUSTERS: usize = 1024;
+/// Below this many data points the brute engine is as fast, even with an index built once.
+pub const MIN_POINTS: usize = 2048;
+/// For a single search the index is built for that search alone, which pays only for large sets.
+pub const MIN_POINTS_ONE_OFF: usize = 20_000;
+
+/// Squared distance with eight partial sums (vectorises; for bounds only: the exact comparisons
+/// use [`sqdist`], summed in coordinate order). Relative error below d * eps.
+#[inline]
+fn sqdist_lanes(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            let t = x[l] - y[l];
+            acc[l] += t * t;
+        }
+    }
+    let mut s: f64 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += (x - y) * (x - y);
+    }
+    s
+}
+
+/// The rows of `a` minus `mu`, as f32 (n, d).
+fn centred_f32(a: MatRef<'_, f64>, mu: &[f64]) -> Mat<f32> {
+    let (n, d) = a.shape();
+    let mut out = Mat::<f32>::zeros(n, d);
+    for k in 0..d {
+        let c = col(a, k);
+        for (o, &v) in out.col_as_slice_mut(k).iter_mut().zip(c.iter()) {
+            *o = (v - mu[k]) as f32;
+        }
+    }
+    out
+}
+
+fn col_means(a: MatRef<'_, f64>) -> Vec<f64> {
+    (0..a.ncols()).map(|k| col(a, k).iter().sum::<f64>() / a.nrows().max(1) as f64).collect()
+}
+
+/// Index of the nearest centre for every point, from f32 scores ||c||^2 - 2 p.c (one GEMM; not
+/// exact, which is fine here).
+fn assign(pts: MatRef<'_, f32>, cent: MatRef<'_, f32>) -> Vec<usize> {
+    let (s, d) = pts.shape();
+    let g = cent.nrows();
+    // sc = P C^T (s, g): the long side as the GEMM's rows (measured 2-10x faster than C P^T for
+    // a handful of centres).
+    let mut sc = Mat::<f32>::zeros(s, g);
+    matmul(sc.as_mut(), Accum::Replace, pts, cent.transpose(), -2.0f32, Par::Seq);
+    let mut best = vec![f32::INFINITY; s];
+    let mut arg = vec![0usize; s];
+    for c in 0..g {
+        let n2: f32 = (0..d).map(|k| cent[(c, k)] * cent[(c, k)]).sum();
+        for ((b, a), &v) in best.iter_mut().zip(arg.iter_mut()).zip(sc.col_as_slice(c)) {
+            if v + n2 < *b {
+                *b = v + n2;
+                *a = c;
+            }
+        }
+    }
+    arg
+}
+
+/// Means of the groups `lab` (values < g) of the rows of `sub` into `cent` (empty groups keep
+/// their centre).
+fn lloyd_means(sub: MatRef<'_, f32>, lab: &[usize], cent: &mut Mat<f32>) {
+    let (g, d) = cent.shape();
+    let mut cnt = vec![0usize; g];
+    for &l in lab {
+        cnt[l] += 1;
+    }
+    let mut sum = vec![0.0f64; g];
+    for k in 0..d {
+        sum.fill(0.0);
+        let c = sub.col(k);
+        for (i, &l) in lab.iter().enumerate() {
+            sum[l] += c[i] as f64;
+        }
+        for cc in 0..g {
+            if cnt[cc] > 0 {
+                cent[(cc, k)] = (sum[cc] / cnt[cc] as f64) as f32;
+            }
+        }
+    }
+}
+
+/// Split the rows `members` of `pts` into at most `g` clusters: farthest-point initialisation
+/// (from the point farthest from the mean), then Lloyd's iterations. Empty clusters are dropped;
+/// members stay in ascending order within each cluster.
+fn kmeans_split(pts: MatRef<'_, f32>, members: &[u32], g: usize) -> Vec<Vec<u32>> {
+    let (s, d) = (members.len(), pts.ncols());
+    let g = g.min(s);
+    if g <= 1 {
+        return vec![members.to_vec()];
+    }
+    let mut sub = Mat::<f32>::zeros(s, d);
+    for k in 0..d {
+        let (src, dst) = (pts.col(k), sub.col_as_slice_mut(k));
+        for (o, &j) in dst.iter_mut().zip(members) {
+            *o = src[j as usize];
+        }
+    }
+    // Farthest-point initialisation.
+    let mean: Vec<f32> = (0..d).map(|k| sub.col_as_slice(k).iter().map(|&v| v as f64).sum::<f64>() as f32 / s as f32).collect();
+    let dist_to = |c: &[f32], acc: &mut Vec<f32>| {
+        acc.iter_mut().for_each(|v| *v = 0.0);
+        for (k, &ck) in c.iter().enumerate() {
+            for (a, &v) in acc.iter_mut().zip(sub.col_as_slice(k)) {
+                *a += (v - ck) * (v - ck);
+            }
+        }
+    };
+    let argmax = |v: &[f32]| v.iter().enumerate().fold((0usize, f32::NEG_INFINITY), |b, (i, &x)| if x > b.1 { (i, x) } else { b }).0;
+    let mut dmin = vec![0.0f32; s];
+    let mut tmp = vec![0.0f32; s];
+    dist_to(&mean, &mut tmp);
+    let mut pick = argmax(&tmp);
+    dmin.fill(f32::INFINITY);
+    let mut cent = Mat::<f32>::zeros(g, d);
+    for c in 0..g {
+        let row: Vec<f32> = (0..d).map(|k| sub[(pick, k)]).collect();
+        for k in 0..d {
+            cent[(c, k)] = row[k];
+        }
+        dist_to(&row, &mut tmp);
+        for (m, &t) in dmin.iter_mut().zip(&tmp) {
+            *m = m.min(t);
+        }
+        pick = argmax(&dmin);
+    }
+    let mut lab = assign(sub.as_ref(), cent.as_ref());
+    for _ in 0..LLOYD_ITERS {
+        lloyd_means(sub.as_ref(), &lab, &mut cent);
+        lab = assign(sub.as_ref(), cent.as_ref());
+    }
+    let mut out = vec![Vec::new(); g];
+    for (i, &l) in lab.iter().enumerate() {
+        out[l].push(members[i]);
+    }
+    out.retain(|v| !v.is_empty());
+    out
+}
+
+fn split_recursive(pts: MatRef<'_, f32>, members: Vec<u32>, leaf: usize) -> Vec<Vec<u32>> {
+    let g = members.len().div_ceil(leaf);
+    if g <= 1 {
+        return vec![members];
+    }
+    if g <= BRANCH {
+        return kmeans_split(pts, &members, g);
+    }
+    let g1 = ((g as f64).sqrt().ceil() as usize).clamp(2, BRANCH);
+    let parts = kmeans_split(pts, &members, g1);
+    if parts.len() == 1 {
+        // No split happened (all points equal): cut by index instead.
+        return members.chunks(leaf).map(|c| c.to_vec()).collect();
+    }
+    parts.into_par_iter().flat_map_iter(|m| split_recursive(pts, m, leaf)).collect()
+}
+
+/// Clusters of the rows of `pts` of about `leaf` points (module docs). Deterministic: the order of
+/// the clusters and of their members does not depend on the number of threads.
+pub fn clusters(pts: MatRef<'_, f32>, leaf: usize) -> Vec<Vec<u32>> {
+    let n = pts.nrows();
+    let mut cl = split_recursive(pts, (0..n as u32).collect(), leaf.max(1));
+    if cl.len() > 1 && cl.len() <= MAX_GLOBAL_CLUSTERS {
+        let g = cl.len();
+        let mut lab = vec![0usize; n];
+        for (c, m) in cl.iter().enumerate() {
+            for &j in m {
+                lab[j as usize] = c;
+            }
+        }
+        let mut cent = Mat::<f32>::zeros(g, pts.ncols());
+        for _ in 0..GLOBAL_SWEEPS {
+            lloyd_means(pts, &lab, &mut cent);
+            let parts: Vec<Vec<usize>> = (0..n).collect::<Vec<_>>().par_chunks(1024).map(|r| assign(pts.subrows(r[0], r.len()), cent.as_ref())).collect();
+            lab = parts.concat();
+        }
+        let mut out = vec![Vec::new(); g];
+        for (i, &l) in lab.iter().enumerate() {
+            out[l].push(i as u32);
+        }
+        out.retain(|v| !v.is_empty());
+        cl = out;
+    }
+    cl
+}
+
+/// Clusters of the data and of the query points (module docs).
+#[derive(Debug, Clone)]
+pub struct ClusterIndex {
+    data: Vec<Vec<u32>>,
+    queries: Vec<Vec<u32>>,
+}
+
+impl ClusterIndex {
+    /// Cluster `data` (n, d) and `queries` (m, d') (the dimensions may differ: each set is
+    /// clustered on its own).
+    pub fn build(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> ClusterIndex {
+        let x32 = centred_f32(data, &col_means(data));
+        let q32 = centred_f32(queries, &col_means(queries));
+        let (data, queries) = rayon::join(|| clusters(x32.as_ref(), LEAF), || clusters(q32.as_ref(), QUERY_LEAF));
+        ClusterIndex { data, queries }
+    }
+
+    fn fits(&self, n: usize, m: usize) -> bool {
+        self.data.iter().map(|c| c.len()).sum::<usize>() == n && self.queries.iter().map(|c| c.len()).sum::<usize>() == m
+    }
+
+    /// Exact nearest data row for every query row (module docs); `data` and `queries` must have
+    /// the row counts the index was built with (any dimension, the same for both). The same result
+    /// as [`knn::nearest_brute`].
+    pub fn nearest(&self, data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usize> {
+        self.nearest_hinted(data, queries, None)
+    }
+
+    /// [`ClusterIndex::nearest`] with a guess of the answer (`hint[i]` a data row near query i,
+    /// such as the previous iteration's match): its exact distance then gives the upper bound
+    /// u(q) instead of a scan of the nearest centre's cluster. Any guess gives the exact answer;
+    /// a good one only makes it faster. A hint of the wrong length or out of range is ignored.
+    pub fn nearest_hinted(&self, data: MatRef<'_, f64>, queries: MatRef<'_, f64>, hint: Option<&[usize]>) -> Vec<usize> {
+        let (n, d) = data.shape();
+        let m = queries.nrows();
+        assert_eq!(queries.ncols(), d, "ClusterIndex::nearest: dimension mismatch");
+        let hint = hint.filter(|h| h.len() == m && h.iter().all(|&j| j < n));
+        if !self.fits(n, m) || d == 0 || n < 2 {
+            return knn::nearest_brute(data, queries);
+        }
+        let mu = col_means(data);
+        let dcl = &self.data;
+        let p = dcl.len();
+        let order: Vec<u32> = dcl.concat();
+        let mut off = Vec::with_capacity(p + 1);
+        off.push(0usize);
+        for c in dcl {
+            off.push(off[off.len() - 1] + c.len());
+        }
+        // Data in cluster order, augmented for the scores: xs = [x32, ||x32||^2]; centres and
+        // the f64 squared distances of each member to its (f32) centre.
+        let mut xs = Mat::<f32>::zeros(n, d + 1);
+        let mut xn = vec![0.0f64; n];
+        let mut cf = Mat::<f32>::zeros(p, d + 1);
+        let mut cn = vec![0.0f64; p];
+        let mut r2 = vec![0.0f64; n];
+        let mut xk = vec![0.0f64; n];
+        for k in 0..d {
+            let c = col(data, k);
+            for (t, &j) in order.iter().enumerate() {
+                xk[t] = c[j as usize] - mu[k];
+            }
+            let xsk = xs.col_as_slice_mut(k);
+            for t in 0..n {
+                let v = xk[t] as f32;
+                xsk[t] = v;
+                xn[t] += v as f64 * v as f64;
+            }
+            for cc in 0..p {
+                let seg = &xk[off[cc]..off[cc + 1]];
+                let c32 = (seg.iter().sum::<f64>() / seg.len() as f64) as f32;
+                cf[(cc, k)] = c32;
+                cn[cc] += c32 as f64 * c32 as f64;
+                for (r, &v) in r2[off[cc]..off[cc + 1]].iter_mut().zip(seg) {
+                    *r += (v - c32 as f64) * (v - c32 as f64);
+                }
+            }
+        }
+        if xn.iter().any(|v| !v.is_finite() || *v > 1e30) {
+            return knn::nearest_brute(data, queries);
+        }
+        for (t, &v) in xn.iter().enumerate() {
+            xs[(t, d)] = v as f32;
+        }
+        let rad: Vec<f64> = (0..p).map(|cc| r2[off[cc]..off[cc + 1]].iter().cloned().fold(0.0, f64::max).sqrt() * (1.0 + 1e-10)).collect();
+        for cc in 0..p {
+            cf[(cc, d)] = cn[cc] as f32;
+        }
+        let r = xn.iter().chain(cn.iter()).cloned().fold(0.0, f64::max).sqrt();
+        // Queries in cluster order, augmented as [-2 q32, 1], with ||q32||^2 in f64 (indexed by
+        // the original query number).
+        let qorder: Vec<u32> = self.queries.concat();
+        let mut qoff = Vec::with_capacity(self.queries.len() + 1);
+        qoff.push(0usize);
+        for c in &self.queries {
+            qoff.push(qoff[qoff.len() - 1] + c.len());
+        }
+        let mut qf = Mat::<f32>::zeros(m, d + 1);
+        let mut qn = vec![0.0f64; m];
+        for k in 0..d {
+            let c = col(queries, k);
+            for (i, &v) in c.iter().enumerate() {
+                let v = (v - mu[k]) as f32;
+                qn[i] += v as f64 * v as f64;
+            }
+            for (o, &qi) in qf.col_as_slice_mut(k).iter_mut().zip(&qorder) {
+                *o = -2.0 * (c[qi as usize] - mu[k]) as f32;
+            }
+        }
+        if qn.iter().any(|v| !v.is_finite() || *v > 1e30) {
+            return knn::nearest_brute(data, queries);
+        }
+        qf.col_as_slice_mut(d).fill(1.0);
+        // Exact comparisons on the original values, as the brute engine.
+        let (xr, qr) = rayon::join(|| row_major(data), || row_major(queries));
+
+        let parts: Vec<Vec<(u32, usize)>> = self
+            .queries
+            .par_iter()
+            .enumerate()
+            .map(|(ci, qs)| {
+                let c = qs.len();
+                let qblk = qf.as_ref().subrows(qoff[ci], c);
+                // Scores against the centres, then the surviving clusters of each query.
+                let mut g = Mat::<f32>::zeros(p, c);
+                matmul(g.as_mut(), Accum::Replace, cf.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
+                let mut keep = vec![false; p];
+                for (i, &qi) in qs.iter().enumerate() {
+                    let qi = qi as usize;
+                    let gc = g.col_as_slice(i);
+                    let q = &qr[qi * d..(qi + 1) * d];
+                    let ub2 = match hint {
+                        Some(h) => sqdist_lanes(q, &xr[h[qi] * d..(h[qi] + 1) * d]),
+                        None => {
+                            let p0 = gc.iter().enumerate().fold((0usize, f32::INFINITY), |b, (pp, &v)| if v < b.1 { (pp, v) } else { b }).0;
+                            order[off[p0]..off[p0 + 1]]
+                                .iter()
+                                .map(|&j| sqdist_lanes(q, &xr[j as usize * d..(j as usize + 1) * d]))
+                                .fold(f64::INFINITY, f64::min)
+                        }
+                    };
+                    let ub = ub2.sqrt() * (1.0 + 1e-10);
+                    // ||q - c_p||^2 >= qn + s32 - margin, and cluster p survives iff
+                    // ||q - c_p|| - r_p <= ub, i.e. (both sides >= 0) qn + s32 - margin <= (ub + r_p)^2.
+                    let base = qn[qi] - rounding_window(d, r, qn[qi]) as f64 - 8.0 * U32 * qn[qi];
+                    for ((kp, &v), &rp) in keep.iter_mut().zip(gc).zip(&rad) {
+                        let t = ub + rp;
+                        *kp |= base + v as f64 <= t * t;
+                    }
+                }
+                // The union of the surviving clusters, gathered and screened.
+                let cand: Vec<usize> = (0..p).filter(|&pp| keep[pp]).collect();
+                let nc: usize = cand.iter().map(|&pp| off[pp + 1] - off[pp]).sum();
+                let mut xb = Mat::<f32>::zeros(nc, d + 1);
+                for k in 0..=d {
+                    let (src, dst) = (xs.col_as_slice(k), xb.col_as_slice_mut(k));
+                    let mut t = 0;
+                    for &pp in &cand {
+                        let seg = &src[off[pp]..off[pp + 1]];
+                        dst[t..t + seg.len()].copy_from_slice(seg);
+                        t += seg.len();
+                    }
+                }
+                let idx: Vec<u32> = cand.iter().flat_map(|&pp| order[off[pp]..off[pp + 1]].iter().copied()).collect();
+                let mut sc = Mat::<f32>::zeros(nc, c);
+                matmul(sc.as_mut(), Accum::Replace, xb.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
+                let mut mins = vec![0.0f32; nc.div_ceil(CHUNK)];
+                qs.iter()
+                    .enumerate()
+                    .map(|(i, &qi)| {
+                        let mut st = QueryState {
+                            best: f32::INFINITY,
+                            thresh: f32::INFINITY,
+                            window: rounding_window(d, r, qn[qi as usize]),
+                            cands: Vec::with_capacity(8),
+                            overflow: false,
+                        };
+                        st.scan(sc.col_as_slice(i), 0, &mut mins);
+                        let q = &qr[qi as usize * d..(qi as usize + 1) * d];
+                        let best = if st.overflow || st.cands.is_empty() {
+                            exact_argmin(q, &xr, d, 0..n)
+                        } else {
+                            exact_argmin(q, &xr, d, st.cands.iter().map(|c| idx[c.1 as usize] as usize))
+                        };
+                        (qi, best)
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut out = vec![0usize; m];
+        for (qi, j) in parts.into_iter().flatten() {
+            out[qi as usize] = j;
+        }
+        out
+    }
+}
+
+/// Exact nearest data row for every query row, pruned by clusters built for this call (module
+/// docs); small or low-dimensional problems go to the brute engine.
+pub fn nearest_clustered(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usize> {
+    let (n, d) = data.shape();
+    if n < MIN_POINTS || queries.nrows() < 2 * QUERY_LEAF || d < 4 {
+        return knn::nearest_brute(data, queries);
+    }
+    ClusterIndex::build(data, queries).nearest(data, queries)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points on a wavy 2-D sheet embedded in R^d (like a spectral embedding), plus noise.
+    fn sheet(n: usize, d: usize, seed: u64, noise: f64) -> Mat<f64> {
+        let mut s = seed;
+        let mut r = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let uv: Vec<(f64, f64)> = (0..n).map(|_| (r() * 6.0, r() * 6.0)).collect();
+        Mat::from_fn(n, d, |i, k| {
+            let (u, v) = uv[i];
+            let f = 0.5 + k as f64 * 0.37;
+            (f * u + 0.3 * k as f64).sin() * (0.7 * f * v).cos() + noise * r()
+        })
+    }
+
+    #[test]
+    fn clustered_matches_naive_on_a_sheet() {
+        for (n, m, d) in [(5000, 3000, 60), (2100, 700, 100), (3000, 2000, 8)] {
+            let x = sheet(n, d, 1 + d as u64, 0.01);
+            let q = sheet(m, d, 2 + d as u64, 0.01);
+            assert_eq!(nearest_clustered(x.as_ref(), q.as_ref()), knn::nearest_naive(x.as_ref(), q.as_ref()), "n={n} m={m} d={d}");
+        }
+    }
+
+    #[test]
+    fn clustered_matches_naive_on_random_data_and_duplicates() {
+        // Unstructured data (no pruning possible) and exact duplicates (ties to the smallest index).
+        let x = sheet(2500, 20, 5, 3.0);
+        let q = sheet(300, 20, 6, 3.0);
+        assert_eq!(nearest_clustered(x.as_ref(), q.as_ref()), knn::nearest_naive(x.as_ref(), q.as_ref()));
+        let base = sheet(1500, 12, 7, 0.0);
+        let x = Mat::from_fn(3000, 12, |i, k| base[(i % 1500, k)]);
+        let q = Mat::from_fn(500, 12, |i, k| base[((i * 7) % 1500, k)]);
+        let expect: Vec<usize> = (0..500).map(|i| (i * 7) % 1500).collect();
+        assert_eq!(nearest_clustered(x.as_ref(), q.as_ref()), expect);
+    }
+
+    #[test]
+    fn an_index_serves_other_embeddings_of_the_same_points() {
+        // Built from one pair of embeddings, used with others (as ZoomOut does): a near-rotation of
+        // the data (pruning works), an unrelated linear map (pruning weak), fewer dimensions, and
+        // the wrong number of rows (falls back to the brute engine). Always the exact answer.
+        let (n, m, d) = (4000, 1500, 40);
+        let x = sheet(n, d, 21, 0.01);
+        let q = sheet(m, d, 22, 0.01);
+        let index = ClusterIndex::build(x.as_ref(), q.as_ref());
+        let rot = Mat::from_fn(d, d, |i, j| if i == j { 0.9 } else if (i + 1) % d == j { 0.3 } else { 0.0 });
+        let mix = sheet(d, d, 23, 1.0);
+        for a in [rot, mix] {
+            let xa = &x * &a;
+            assert_eq!(index.nearest(xa.as_ref(), q.as_ref()), knn::nearest_naive(xa.as_ref(), q.as_ref()));
+        }
+        // Hints: the answer itself, a poor guess, and an invalid one (ignored).
+        let truth = knn::nearest_naive(x.as_ref(), q.as_ref());
+        let poor: Vec<usize> = (0..m).map(|i| (i * 37) % n).collect();
+        for h in [&truth, &poor, &vec![n; m]] {
+            assert_eq!(index.nearest_hinted(x.as_ref(), q.as_ref(), Some(h)), truth);
+        }
+        let (xs, qs) = (x.as_ref().subcols(0, 25), q.as_ref().subcols(0, 25));
+        assert_eq!(index.nearest(xs, qs), knn::nearest_naive(xs, qs));
+        let (xr, qr) = (x.as_ref().subrows(0, 3000), q.as_ref().subrows(0, 1000));
+        assert_eq!(index.nearest(xr, qr), knn::nearest_naive(xr, qr));
+    }
+
+    #[test]
+    fn clusters_partition_the_points() {
+        let x = sheet(4000, 30, 9, 0.0).as_ref().map(|&v| v as f32);
+        let cl = clusters(x.as_ref(), LEAF);
+        let mut all: Vec<u32> = cl.concat();
+        all.sort();
+        assert_eq!(all, (0..4000u32).collect::<Vec<_>>());
+        let mean = 4000.0 / cl.len() as f64;
+        assert!(mean > LEAF as f64 * 0.5 && mean < LEAF as f64 * 2.0, "mean cluster size {mean}");
+        assert_eq!(cl, clusters(x.as_ref(), LEAF), "deterministic");
+    }
+}
+
+#[cfg(test)]
+mod bench {
+    use super::*;
+    use crate::formats::Spectrum;
+
+    /// Timings on the demo pair (run `make demo` first):
+    /// `cargo test --release -p fmcore --lib knn_clustered::bench -- --ignored --nocapture`.
+    /// For profiling: 40 searches at k = 100 with one index.
+    #[test]
+    #[ignore]
+    fn profile_demo() {
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/");
+        let s1 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_000.S.npz")).unwrap()).unwrap();
+        let s2 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_001.S.npz")).unwrap()).unwrap();
+        let c = crate::array_io::read_npy_f64(&std::fs::read(format!("{root}C12.npy")).unwrap()).unwrap().to_mat("C").unwrap();
+        let index = ClusterIndex::build(s1.basis(100).unwrap(), s2.basis(100).unwrap());
+        let (x, q) = crate::p2p::embeddings(c.as_ref(), s1.basis(100).unwrap(), s2.basis(100).unwrap(), false).unwrap();
+        let t = std::time::Instant::now();
+        for _ in 0..40 {
+            let _ = index.nearest(x.as_ref(), q.as_ref());
+        }
+        println!("{:.4} s per search", t.elapsed().as_secs_f64() / 40.0);
+    }
+
+    #[test]
+    #[ignore]
+    fn timing_demo() {
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/");
+        let s1 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_000.S.npz")).unwrap()).unwrap();
+        let s2 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_001.S.npz")).unwrap()).unwrap();
+        let c = crate::array_io::read_npy_f64(&std::fs::read(format!("{root}C12.npy")).unwrap()).unwrap().to_mat("C").unwrap();
+        let t = std::time::Instant::now();
+        let index = ClusterIndex::build(s1.basis(100).unwrap(), s2.basis(100).unwrap());
+        println!("index from the bases: {} data / {} query clusters in {:.4} s", index.data.len(), index.queries.len(), t.elapsed().as_secs_f64());
+        for k in [50usize, 100] {
+            let (x, q) = crate::p2p::embeddings(c.as_ref().submatrix(0, 0, k, k), s1.basis(k).unwrap(), s2.basis(k).unwrap(), false).unwrap();
+            for _ in 0..3 {
+                let t = std::time::Instant::now();
+                let a = index.nearest(x.as_ref(), q.as_ref());
+                let t1 = t.elapsed().as_secs_f64();
+                let b = knn::nearest_brute(x.as_ref(), q.as_ref());
+                let t2 = t.elapsed().as_secs_f64();
+                let own = nearest_clustered(x.as_ref(), q.as_ref());
+                let t3 = t.elapsed().as_secs_f64();
+                assert_eq!(a, b);
+                assert_eq!(own, b);
+                println!("k={k}: with the index {t1:.4} s, brute {:.4} s, building its own {:.4} s", t2 - t1, t3 - t2);
+            }
+        }
+    }
+}
