@@ -234,6 +234,33 @@ pub fn read_npy_f64(bytes: &[u8]) -> Result<Array<f64>> {
     npyfile_f64(open_npy(Cursor::new(bytes))?)
 }
 
+/// Read a 2-D (or 1-D: one column) `.npy` buffer as a column-major matrix, widening like
+/// [`read_npy_f64`]. A Fortran-order little-endian f8 array (what our writers produce) is copied
+/// straight into the columns, without the two transpositions of the general path.
+pub fn read_npy_mat(bytes: &[u8], what: &str) -> Result<Mat<f64>> {
+    if let Ok(f) = npyz::NpyFile::new(Cursor::new(bytes)) {
+        let plain_f8 = matches!(f.dtype(), npyz::DType::Plain(ref ts) if ts.to_string() == "<f8");
+        let shape = npy_shape(&f);
+        if plain_f8 && f.order() == npyz::Order::Fortran && shape.len() == 2 {
+            let (r, c) = (shape[0], shape[1]);
+            let start = f.into_inner().position() as usize;
+            let body = &bytes[start..];
+            if body.len() < r * c * 8 {
+                return Err(FmError::input(format!("truncated .npy data: {} of {} bytes present", body.len(), r * c * 8)));
+            }
+            let mut m = Mat::<f64>::zeros(r, c);
+            for j in 0..c {
+                let src = &body[j * r * 8..(j + 1) * r * 8];
+                for (o, b) in m.col_as_slice_mut(j).iter_mut().zip(src.chunks_exact(8)) {
+                    *o = f64::from_le_bytes(b.try_into().unwrap());
+                }
+            }
+            return Ok(m);
+        }
+    }
+    read_npy_f64(bytes)?.to_mat(what)
+}
+
 /// Read a `.npy` buffer as i64 (integers of any width; floats only if every value is whole).
 pub fn read_npy_i64(bytes: &[u8]) -> Result<Array<i64>> {
     if let Some(r) = fast_le8(bytes, "<i8", i64::from_le_bytes) {
@@ -352,6 +379,13 @@ impl NpzIn {
             None => Ok(None),
         }
     }
+    /// A 2-D entry as a column-major matrix ([`read_npy_mat`]), or None when absent.
+    pub fn mat(&mut self, name: &str) -> Result<Option<Mat<f64>>> {
+        match self.entry_bytes(name)? {
+            Some(b) => read_npy_mat(&b, name).map(Some).map_err(|e| e.context(format!("array '{name}'"))),
+            None => Ok(None),
+        }
+    }
     pub fn req_f64(&mut self, name: &str) -> Result<Array<f64>> {
         self.f64(name)?.ok_or_else(|| FmError::input(format!("missing array '{name}'")))
     }
@@ -428,5 +462,23 @@ mod tests {
         let b = npy_f64(&[4], &[1.0, 2.0, 3.0, 4.0]);
         assert!(read_npy_f64(&b[..b.len() - 5]).is_err());
         assert!(read_npy_f64(b"garbage").is_err());
+    }
+
+    #[test]
+    fn matrix_reader_fast_and_general_paths_agree() {
+        let m = Mat::from_fn(7, 3, |i, j| (i * 10 + j) as f64 - 0.5);
+        // Fortran f8 (our writer): the direct path.
+        let f = npy_mat(m.as_ref());
+        let a = read_npy_mat(&f, "m").unwrap();
+        // C-order f8 of the same values: the general path.
+        let c: Vec<f64> = (0..7).flat_map(|i| (0..3).map(move |j| (i * 10 + j) as f64 - 0.5)).collect();
+        let b = read_npy_mat(&npy_f64(&[7, 3], &c), "m").unwrap();
+        for j in 0..3 {
+            for i in 0..7 {
+                assert_eq!(a[(i, j)], m[(i, j)]);
+                assert_eq!(b[(i, j)], m[(i, j)]);
+            }
+        }
+        assert!(read_npy_mat(&f[..f.len() - 8], "m").is_err());
     }
 }

@@ -7,7 +7,7 @@
 //! Spectrum (fm-eigs): `evals` (k,) ascending, `evecs` (n, k) with Phi^T M Phi = I,
 //! `mass` (n,) the lumped vertex areas, and `vertices`/`faces` when known.
 
-use crate::array_io::{npy_f64, npy_i64, npy_mat, Array, NpzIn, NpzOut};
+use crate::array_io::{npy_f64, npy_i64, npy_mat, NpzIn, NpzOut};
 use crate::error::{check_finite, FmError, Result};
 use crate::laplacian::{row_sums, Laplacian, LaplacianInfo, Mass};
 use crate::mesh::Mesh;
@@ -160,16 +160,15 @@ impl Spectrum {
             return Err(FmError::input("not an fm-eigs spectrum (needs 'evals' and 'evecs')"));
         }
         let evals = z.req_f64("evals")?.into_vec1("evals")?;
-        let ev: Array<f64> = z.req_f64("evecs")?;
-        if ev.ndim() != 2 {
-            return Err(FmError::input(format!("evecs must be 2-D, got shape {:?}", ev.shape)));
-        }
-        let (n, k) = (ev.shape[0], ev.shape[1]);
+        let ev = z.mat("evecs")?.ok_or_else(|| FmError::input("missing array 'evecs'"))?;
+        let (n, k) = ev.shape();
         if k != evals.len() {
             return Err(FmError::input(format!("evecs has {k} columns but evals has {} values", evals.len())));
         }
         check_finite(&evals, "evals")?;
-        check_finite(&ev.data, "evecs")?;
+        for j in 0..k {
+            check_finite(ev.col_as_slice(j), "evecs")?;
+        }
         let mass = match z.f64("mass")? {
             Some(m) => m.into_vec1("mass")?,
             None => return Err(FmError::input("missing array 'mass'")),
@@ -184,6 +183,6 @@ impl Spectrum {
                 return Err(FmError::input(format!("vertices has {} rows but evecs has {n}", m.n_vertices())));
             }
         }
-        Ok(Spectrum { evals, evecs: ev.to_mat("evecs")?, mass, mesh })
+        Ok(Spectrum { evals, evecs: ev, mass, mesh })
     }
 }
