@@ -282,33 +282,53 @@ impl ClusterIndex {
         }
         // Data in cluster order, augmented for the scores: xs = [x32, ||x32||^2]; centres and
         // the f64 squared distances of each member to its (f32) centre.
+        // Columns in parallel; the sums over columns (xn, cn, r2) are reduced afterwards (their
+        // rounding may depend on the split, which moves bounds by ~1e-16 relative, far inside
+        // the margins, and never the result).
         let mut xs = Mat::<f32>::zeros(n, d + 1);
-        let mut xn = vec![0.0f64; n];
         let mut cf = Mat::<f32>::zeros(p, d + 1);
-        let mut cn = vec![0.0f64; p];
-        let mut r2 = vec![0.0f64; n];
-        let mut xk = vec![0.0f64; n];
-        for k in 0..d {
-            let c = col(data, k);
-            for (t, &j) in order.iter().enumerate() {
-                xk[t] = c[j as usize] - mu[k];
-            }
-            let xsk = xs.col_as_slice_mut(k);
-            for t in 0..n {
-                let v = xk[t] as f32;
-                xsk[t] = v;
-                xn[t] += v as f64 * v as f64;
-            }
-            for cc in 0..p {
-                let seg = &xk[off[cc]..off[cc + 1]];
-                let c32 = (seg.iter().sum::<f64>() / seg.len() as f64) as f32;
-                cf[(cc, k)] = c32;
-                cn[cc] += c32 as f64 * c32 as f64;
-                for (r, &v) in r2[off[cc]..off[cc + 1]].iter_mut().zip(seg) {
-                    *r += (v - c32 as f64) * (v - c32 as f64);
+        let zero = || (vec![0.0f64; n], vec![0.0f64; p], vec![0.0f64; n], vec![0.0f64; n]);
+        let (xn, cn, r2, _) = xs
+            .as_mut()
+            .subcols_mut(0, d)
+            .par_col_iter_mut()
+            .zip(cf.as_mut().subcols_mut(0, d).par_col_iter_mut())
+            .enumerate()
+            .fold(zero, |(mut xn, mut cn, mut r2, mut xk), (k, (xsk, cfk))| {
+                let c = col(data, k);
+                for (t, &j) in order.iter().enumerate() {
+                    xk[t] = c[j as usize] - mu[k];
                 }
-            }
-        }
+                let xsk = xsk.try_as_col_major_mut().expect("contiguous column").as_slice_mut();
+                for t in 0..n {
+                    let v = xk[t] as f32;
+                    xsk[t] = v;
+                    xn[t] += v as f64 * v as f64;
+                }
+                let cfk = cfk.try_as_col_major_mut().expect("contiguous column").as_slice_mut();
+                for cc in 0..p {
+                    let seg = &xk[off[cc]..off[cc + 1]];
+                    let c32 = (seg.iter().sum::<f64>() / seg.len() as f64) as f32;
+                    cfk[cc] = c32;
+                    cn[cc] += c32 as f64 * c32 as f64;
+                    for (r, &v) in r2[off[cc]..off[cc + 1]].iter_mut().zip(seg) {
+                        *r += (v - c32 as f64) * (v - c32 as f64);
+                    }
+                }
+                (xn, cn, r2, xk)
+            })
+            .reduce(zero, |mut a, b| {
+                for (x, y) in a.0.iter_mut().zip(&b.0) {
+                    *x += y;
+                }
+                for (x, y) in a.1.iter_mut().zip(&b.1) {
+                    *x += y;
+                }
+                for (x, y) in a.2.iter_mut().zip(&b.2) {
+                    *x += y;
+                }
+                a
+            });
         if xn.iter().any(|v| !v.is_finite() || *v > 1e30) {
             return knn::nearest_brute(data, queries);
         }

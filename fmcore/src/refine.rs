@@ -197,3 +197,34 @@ mod tests {
         assert!(zoomout(c.as_ref(), phi.as_ref(), phi.as_ref(), &m, 21, 1, &mut |_, _| {}).is_err());
     }
 }
+
+#[cfg(test)]
+mod bench {
+    use super::*;
+    use crate::formats::Spectrum;
+
+    /// Per-iteration times of ZoomOut 20 -> 100 on the demo pair (run `make demo` first):
+    /// `cargo test --release -p fmcore --lib refine::bench -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn zoomout_iteration_times() {
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/");
+        let s1 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_000.S.npz")).unwrap()).unwrap();
+        let s2 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_001.S.npz")).unwrap()).unwrap();
+        let c = crate::array_io::read_npy_f64(&std::fs::read(format!("{root}C12_50.npy")).unwrap()).unwrap().to_mat("C").unwrap();
+        let c20 = c.as_ref().submatrix(0, 0, 20, 20).to_owned();
+        let t0 = std::time::Instant::now();
+        let mut last = 0.0;
+        let mut rows = Vec::new();
+        zoomout(c20.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, 100, 1, &mut |it, k| {
+            let t = t0.elapsed().as_secs_f64();
+            rows.push((it, k, t - last));
+            last = t;
+        })
+        .unwrap();
+        for r in rows.iter().filter(|r| r.0 == 1 || r.0 % 10 == 0) {
+            println!("iteration {} (size {}): {:.1} ms", r.0, r.1, r.2 * 1e3);
+        }
+        println!("total {:.3} s", t0.elapsed().as_secs_f64());
+    }
+}
