@@ -7,6 +7,8 @@ use fmcore::formats::Spectrum;
 use std::path::PathBuf;
 use std::process::Command;
 
+mod common;
+
 const P2P: &str = env!("CARGO_BIN_EXE_fm-p2p");
 const ICP: &str = env!("CARGO_BIN_EXE_fm-icp");
 const ZO: &str = env!("CARGO_BIN_EXE_fm-zoomout");
@@ -62,18 +64,11 @@ impl Case {
         let tool = std::path::Path::new(bin).file_name().unwrap().to_string_lossy().into_owned();
         assert_eq!(out.status.code(), Some(code), "{tool} {args:?}: stderr {err}");
         if code == 1 {
-            assert!(err.starts_with(&format!("{tool}: ")), "{err}");
-            assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
+            common::assert_one_line_error(&err, &tool);
         }
         assert!(err.contains(want), "{tool} {args:?}: expected '{want}' in: {err}");
         assert!(out.stdout.is_empty());
-        for o in outputs {
-            assert!(!self.d.join(o).exists(), "{o} was left behind");
-        }
-        for e in std::fs::read_dir(&self.d).unwrap() {
-            let n = e.unwrap().file_name().to_string_lossy().into_owned();
-            assert!(!n.contains(".tmp"), "temporary {n} left behind");
-        }
+        common::assert_nothing_left(&self.d, outputs);
     }
 
     fn ok(&self, bin: &str, args: &[&str]) {

@@ -8,6 +8,8 @@ use fmcore::Mesh;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+
 const BIN: &str = env!("CARGO_BIN_EXE_fm-transfer");
 
 fn dir(name: &str) -> PathBuf {
@@ -63,18 +65,10 @@ impl Case {
         let out = Command::new(BIN).current_dir(&self.d).args(args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(code), "args {args:?}: stderr {err}");
-        assert!(err.starts_with("fm-transfer: "), "{err}");
-        assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
+        common::assert_one_line_error(&err, "fm-transfer");
         assert!(err.contains(want), "args {args:?}: expected '{want}' in: {err}");
         assert!(out.stdout.is_empty());
-        for o in outputs {
-            assert!(!self.d.join(o).exists(), "{o} was left behind");
-        }
-        // No temporary files either.
-        for e in std::fs::read_dir(&self.d).unwrap() {
-            let n = e.unwrap().file_name().to_string_lossy().into_owned();
-            assert!(!n.contains(".tmp"), "temporary {n} left behind");
-        }
+        common::assert_nothing_left(&self.d, outputs);
     }
     fn ok(&self, args: &[&str]) {
         let out = Command::new(BIN).current_dir(&self.d).args(args).output().unwrap();

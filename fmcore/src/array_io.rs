@@ -113,7 +113,10 @@ fn c_order_from_fortran<T: Copy>(shape: &[usize], data: Vec<T>) -> Vec<T> {
 
 /// Fast path for the common little-endian f8/i8 arrays: header parsed by npyz, data converted
 /// straight from the byte slice. None when the dtype is anything else.
-fn fast_le8<T: Copy>(bytes: &[u8], descr: &str, conv: fn([u8; 8]) -> T) -> Option<Result<Array<T>>> {
+/// A plain little-endian 8-byte `.npy` of dtype `descr` (e.g. "<f8"): its shape, whether it is
+/// Fortran-ordered, and exactly its data bytes (an error when they are truncated). None for any
+/// other dtype or an unreadable header (the general reader then reports it).
+fn le8_body<'a>(bytes: &'a [u8], descr: &str) -> Option<Result<(Vec<usize>, bool, &'a [u8])>> {
     let f = npyz::NpyFile::new(Cursor::new(bytes)).ok()?;
     let ok = matches!(f.dtype(), npyz::DType::Plain(ref ts) if ts.to_string() == descr);
     if !ok {
@@ -131,9 +134,15 @@ fn fast_le8<T: Copy>(bytes: &[u8], descr: &str, conv: fn([u8; 8]) -> T) -> Optio
             n * 8
         ))));
     }
-    let data: Vec<T> = body[..n * 8].chunks_exact(8).map(|c| conv(c.try_into().unwrap())).collect();
-    let data = if fortran { c_order_from_fortran(&shape, data) } else { data };
-    Some(Ok(Array::new(shape, data)))
+    Some(Ok((shape, fortran, &body[..n * 8])))
+}
+
+fn fast_le8<T: Copy>(bytes: &[u8], descr: &str, conv: fn([u8; 8]) -> T) -> Option<Result<Array<T>>> {
+    Some(le8_body(bytes, descr)?.map(|(shape, fortran, body)| {
+        let data: Vec<T> = body.chunks_exact(8).map(|c| conv(c.try_into().unwrap())).collect();
+        let data = if fortran { c_order_from_fortran(&shape, data) } else { data };
+        Array::new(shape, data)
+    }))
 }
 
 fn open_npy<R: Read>(r: R) -> Result<npyz::NpyFile<R>> {
@@ -238,27 +247,20 @@ pub fn read_npy_f64(bytes: &[u8]) -> Result<Array<f64>> {
 /// [`read_npy_f64`]. A Fortran-order little-endian f8 array (what our writers produce) is copied
 /// straight into the columns, without the two transpositions of the general path.
 pub fn read_npy_mat(bytes: &[u8], what: &str) -> Result<Mat<f64>> {
-    if let Ok(f) = npyz::NpyFile::new(Cursor::new(bytes)) {
-        let plain_f8 = matches!(f.dtype(), npyz::DType::Plain(ref ts) if ts.to_string() == "<f8");
-        let shape = npy_shape(&f);
-        if plain_f8 && f.order() == npyz::Order::Fortran && shape.len() == 2 {
-            let (r, c) = (shape[0], shape[1]);
-            let start = f.into_inner().position() as usize;
-            let body = &bytes[start..];
-            if body.len() < r * c * 8 {
-                return Err(FmError::input(format!("truncated .npy data: {} of {} bytes present", body.len(), r * c * 8)));
-            }
-            let mut m = Mat::<f64>::zeros(r, c);
-            for j in 0..c {
-                let src = &body[j * r * 8..(j + 1) * r * 8];
-                for (o, b) in m.col_as_slice_mut(j).iter_mut().zip(src.chunks_exact(8)) {
+    match le8_body(bytes, "<f8") {
+        Some(Ok((shape, true, body))) if shape.len() == 2 => {
+            let r = shape[0];
+            let mut m = Mat::<f64>::zeros(r, shape[1]);
+            for j in 0..shape[1] {
+                for (o, b) in m.col_as_slice_mut(j).iter_mut().zip(body[j * r * 8..(j + 1) * r * 8].chunks_exact(8)) {
                     *o = f64::from_le_bytes(b.try_into().unwrap());
                 }
             }
-            return Ok(m);
+            Ok(m)
         }
+        Some(Err(e)) => Err(e),
+        _ => read_npy_f64(bytes)?.to_mat(what),
     }
-    read_npy_f64(bytes)?.to_mat(what)
 }
 
 /// Read a `.npy` buffer as i64 (integers of any width; floats only if every value is whole).

@@ -616,8 +616,10 @@ fn krylov_schur(
     let keep_total = ((k + mmax) / 2).max(k + b).min(mmax - b);
 
     loop {
-        // Expand by one block.
-        if m + b <= mmax {
+        // Expand block by block until the basis is full; Rayleigh-Ritz only then (as ARPACK:
+        // checking every second block found convergence at most 16 solves earlier but cost 3x
+        // the dense eigensolves; FAUST 6890: k = 100 0.41 -> 0.33 s, k = 200 0.89 -> 0.67 s).
+        while m + b <= mmax {
             let ts = Instant::now();
             w.copy_from(v.as_ref().subcols(m, b));
             apply_op(ops, &mut w, ps);
@@ -630,12 +632,6 @@ fn krylov_schur(
             v.as_mut().subcols_mut(m + b, b).copy_from(&w);
             m += b;
             stats.t_orth += to.elapsed().as_secs_f64();
-            // Rayleigh-Ritz only when the basis is full (as ARPACK): checking every second block
-            // found convergence at most 16 solves earlier but cost 3x the dense eigensolves
-            // (FAUST 6890: k = 100 0.41 -> 0.33 s, k = 200 0.89 -> 0.67 s).
-            if m + b <= mmax {
-                continue;
-            }
         }
         // Rayleigh-Ritz on the active part.
         let tr = Instant::now();
@@ -685,9 +681,6 @@ fn krylov_schur(
             let th: Vec<f64> = all.iter().map(|p| p.0).collect();
             let xs = Mat::from_fn(n, k, |i, j| x[(i, all[j].1)]);
             return Ok((th, xs));
-        }
-        if m + b <= mmax {
-            continue;
         }
         // Thick restart.
         stats.restarts += 1;

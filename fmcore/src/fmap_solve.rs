@@ -403,7 +403,35 @@ struct Quadratic {
     fams: Vec<Family>,
 }
 
+/// Operator families of the commutativity terms: (X_i on shape 1, Y_i on shape 2).
+type OpPairs = (Vec<Mat<f64>>, Vec<Mat<f64>>);
+
 impl Quadratic {
+    /// Assemble the energy mu0/2 ||C A - B||^2 + 1/2 ||Lw o C||^2 + mu2/2 sum ||C X_i - Y_i C||^2
+    /// + mu3/2 sum ||C O1_i - O2_i C||^2 (A (k1, p), B (k2, p), `mask` (k2, k1), Lw = mu1 mask):
+    /// Q1 = mu0 A A^T + sum m X X^T, Q2 = sum m Y^T Y, R = mu0 B A^T, c0 = mu0/2 ||B||^2. Families
+    /// with a zero weight or no operators are left out.
+    fn assemble(a: MatRef<'_, f64>, b: MatRef<'_, f64>, mask: MatRef<'_, f64>, mu: [f64; 4], dcomm: OpPairs, orient: OpPairs) -> Quadratic {
+        let (k1, k2) = (a.nrows(), b.nrows());
+        let lw = Mat::from_fn(k2, k1, |i, j| if mu[1] > 0.0 { mu[1] * mask[(i, j)] } else { 0.0 });
+        let mut q1 = mm(a, a.transpose());
+        scale(&mut q1, mu[0]);
+        let mut q2 = Mat::<f64>::zeros(k2, k2);
+        let mut fams = Vec::new();
+        for ((x, y), m, sym) in [(dcomm, mu[2], true), (orient, mu[3], false)] {
+            if m > 0.0 && !x.is_empty() {
+                for (xi, yi) in x.iter().zip(&y) {
+                    matmul(q1.as_mut(), Accum::Add, xi.as_ref(), xi.transpose(), m, par_for(xi.nrows(), xi.ncols(), xi.nrows()));
+                    matmul(q2.as_mut(), Accum::Add, yi.transpose(), yi.as_ref(), m, par_for(yi.ncols(), yi.nrows(), yi.ncols()));
+                }
+                fams.push(Family::new(x, y, m, sym));
+            }
+        }
+        let mut r = mm(b, a.transpose());
+        scale(&mut r, mu[0]);
+        Quadratic { k1, k2, q1, q2, lw, r, c0: 0.5 * mu[0] * fro2(b), fams }
+    }
+
     /// Energy and full gradient (column 0 included) at C.
     fn eval(&self, c: MatRef<'_, f64>, g: &mut Mat<f64>, bufs: &mut Vec<(Mat<f64>, Mat<f64>)>) -> f64 {
         let (k1, k2) = (self.k1, self.k2);
@@ -626,23 +654,7 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
     }
     x0[(0, 0)] = sign * (area2 / area1).sqrt();
 
-    let lw = Mat::from_fn(k2, k1, |i, j| if mu[1] > 0.0 { mu[1] * mask[(i, j)] } else { 0.0 });
-    let mut q1 = mm(a.as_ref(), a.transpose());
-    scale(&mut q1, mu[0]);
-    let mut q2 = Mat::<f64>::zeros(k2, k2);
-    let mut fams = Vec::new();
-    for (x, y, m, sym) in [(dx, dy, mu[2], true), (ox, oy, mu[3], false)] {
-        if m > 0.0 && !x.is_empty() {
-            for (xi, yi) in x.iter().zip(&y) {
-                matmul(q1.as_mut(), Accum::Add, xi.as_ref(), xi.transpose(), m, par_for(xi.nrows(), xi.ncols(), xi.nrows()));
-                matmul(q2.as_mut(), Accum::Add, yi.transpose(), yi.as_ref(), m, par_for(yi.ncols(), yi.nrows(), yi.ncols()));
-            }
-            fams.push(Family::new(x, y, m, sym));
-        }
-    }
-    let mut r = mm(b.as_ref(), a.transpose());
-    scale(&mut r, mu[0]);
-    let quad = Quadratic { k1, k2, q1, q2, lw, r, c0: 0.5 * mu[0] * fro2(b.as_ref()), fams };
+    let quad = Quadratic::assemble(a.as_ref(), b.as_ref(), mask.as_ref(), mu, (dx, dy), (ox, oy));
 
     lap("setup", &mut timings);
     let only_dl = quad.fams.is_empty();
@@ -759,31 +771,18 @@ mod tests {
         let ev1: Vec<f64> = (0..k1).map(|i| i as f64 * 1.3).collect();
         let ev2: Vec<f64> = (0..k2).map(|i| i as f64 * 1.1 + 0.05).collect();
         let mask = resolvent_mask(&ev1, &ev2, 0.5);
-        let lw = Mat::from_fn(k2, k1, |i, j| mu[1] * mask[(i, j)]);
-        let mut q1 = mm(a.as_ref(), a.transpose());
-        scale(&mut q1, mu[0]);
-        let mut q2 = Mat::<f64>::zeros(k2, k2);
-        let mut fams = vec![];
-        if with_ops {
+        let none = || (Vec::new(), Vec::new());
+        let (dcomm, orient) = if with_ops {
             let sym = |m: Mat<f64>| Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] + m[(j, i)]);
             let dx: Vec<Mat<f64>> = (0..3).map(|_| sym(rmat(k1, k1, seed))).collect();
             let dy: Vec<Mat<f64>> = (0..3).map(|_| sym(rmat(k2, k2, seed))).collect();
             let ox: Vec<Mat<f64>> = (0..2).map(|_| rmat(k1, k1, seed)).collect();
             let oy: Vec<Mat<f64>> = (0..2).map(|_| rmat(k2, k2, seed)).collect();
-            for (x, y, m, s) in [(dx, dy, mu[2], true), (ox, oy, mu[3], false)] {
-                for (xi, yi) in x.iter().zip(&y) {
-                    matmul(q1.as_mut(), Accum::Add, xi.as_ref(), xi.transpose(), m, Par::Seq);
-                    matmul(q2.as_mut(), Accum::Add, yi.transpose(), yi.as_ref(), m, Par::Seq);
-                }
-                fams.push(Family::new(x, y, m, s));
-            }
-        }
-        let mut r = mm(b.as_ref(), a.transpose());
-        scale(&mut r, mu[0]);
-        let c0 = 0.5 * mu[0] * fro2(b.as_ref());
-        // Direct energy for checking: stash A, B, mask inside via closure below.
-        let _ = (a, b);
-        Quadratic { k1, k2, q1, q2, lw, r, c0, fams }
+            ((dx, dy), (ox, oy))
+        } else {
+            (none(), none())
+        };
+        Quadratic::assemble(a.as_ref(), b.as_ref(), mask.as_ref(), mu, dcomm, orient)
     }
 
     #[test]
@@ -807,23 +806,7 @@ mod tests {
         for term in 0..5 {
             let mut mu = [0.0; 4];
             if term < 4 { mu[term] = 0.9 } else { mu = [0.7, 0.2, 0.5, 0.3] }
-            let lw = Mat::from_fn(k2, k1, |i, j| mu[1] * mask[(i, j)]);
-            let mut q1 = mm(a.as_ref(), a.transpose());
-            scale(&mut q1, mu[0]);
-            let mut q2 = Mat::<f64>::zeros(k2, k2);
-            let mut fams = vec![];
-            for (x, y, m, s) in [(dx.clone(), dy.clone(), mu[2], true), (ox.clone(), oy.clone(), mu[3], false)] {
-                if m > 0.0 {
-                    for (xi, yi) in x.iter().zip(&y) {
-                        matmul(q1.as_mut(), Accum::Add, xi.as_ref(), xi.transpose(), m, Par::Seq);
-                        matmul(q2.as_mut(), Accum::Add, yi.transpose(), yi.as_ref(), m, Par::Seq);
-                    }
-                    fams.push(Family::new(x, y, m, s));
-                }
-            }
-            let mut r = mm(b.as_ref(), a.transpose());
-            scale(&mut r, mu[0]);
-            let q = Quadratic { k1, k2, q1, q2, lw, r, c0: 0.5 * mu[0] * fro2(b.as_ref()), fams };
+            let q = Quadratic::assemble(a.as_ref(), b.as_ref(), mask.as_ref(), mu, (dx.clone(), dy.clone()), (ox.clone(), oy.clone()));
             let direct = |c: &Mat<f64>| -> f64 {
                 let mut ca = mm(c.as_ref(), a.as_ref());
                 sub_assign(&mut ca, b.as_ref());

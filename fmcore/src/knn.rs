@@ -1,7 +1,7 @@
 //! Exact nearest neighbours: for every query row q, the index of the data row x minimising
 //! ||q - x||^2 (the squared distances summed directly in f64; ties go to the smallest index).
 //!
-//! Two engines:
+//! Three engines:
 //! - [`nearest_brute`], for any dimension (the 20-300-D spectral embeddings of fm-p2p, ICP and
 //!   ZoomOut): blocked GEMM. With both sets centred on the data mean,
 //!   ||q - x||^2 = ||q||^2 + (||x||^2 - 2 q.x), and ||q||^2 does not change the argmin, so every
@@ -13,7 +13,10 @@
 //! - [`nearest_kdtree3`], for 3-D points: kiddo's `ImmutableKdTree` (the one place kiddo is
 //!   used). kd-trees win only in low dimension (rust-stack notes, section 4).
 //!
-//! [`nearest`] picks the engine from the dimension.
+//! - [`crate::knn_clustered`], for large embeddings and for search loops (ICP, ZoomOut): the
+//!   brute engine's screen and exact check on the few candidates that cluster bounds leave.
+//!
+//! [`nearest`] picks the engine from the dimension and the size.
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
@@ -53,6 +56,11 @@ pub(crate) fn col(a: MatRef<'_, f64>, k: usize) -> std::borrow::Cow<'_, [f64]> {
         Some(c) => std::borrow::Cow::Borrowed(c.as_slice()),
         None => std::borrow::Cow::Owned(a.col(k).iter().copied().collect()),
     }
+}
+
+/// Mean of each column of `a`.
+pub(crate) fn col_means(a: MatRef<'_, f64>) -> Vec<f64> {
+    (0..a.ncols()).map(|k| col(a, k).iter().sum::<f64>() / a.nrows().max(1) as f64).collect()
 }
 
 /// Row-major copy of `a` (rows contiguous), by row blocks so the writes stay in cache.
@@ -225,7 +233,7 @@ pub fn nearest_brute(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
     }
     // Centre both sets on the data mean: distances are unchanged, norms (and so the rounding
     // window, which scales with them) become as small as possible.
-    let mu: Vec<f64> = (0..d).map(|k| data.col(k).iter().sum::<f64>() / n as f64).collect();
+    let mu = col_means(data);
     // Augmented so that one product gives the scores: X' = [X, ||x||^2], Q' = [-2 Q, 1] and
     // X' Q'^T = ||x||^2 - 2 X Q^T (the scaling by -2 is exact in binary floating point).
     let mut xf = Mat::<f32>::zeros(n, d + 1);

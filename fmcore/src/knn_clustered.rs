@@ -23,7 +23,7 @@
 //!   union of the surviving clusters of the query cluster is screened by f32 GEMM and the
 //!   candidates compared with the exact f64 distance, as in the brute engine.
 
-use crate::knn::{self, col, exact_argmin, rounding_window, row_major, QueryState, CHUNK, U32};
+use crate::knn::{self, col, col_means, exact_argmin, rounding_window, row_major, QueryState, CHUNK, U32};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 use rayon::prelude::*;
@@ -76,10 +76,6 @@ fn centred_f32(a: MatRef<'_, f64>, mu: &[f64]) -> Mat<f32> {
         }
     }
     out
-}
-
-fn col_means(a: MatRef<'_, f64>) -> Vec<f64> {
-    (0..a.ncols()).map(|k| col(a, k).iter().sum::<f64>() / a.nrows().max(1) as f64).collect()
 }
 
 /// Index of the nearest centre for every point, from f32 scores ||c||^2 - 2 p.c (one GEMM; not
@@ -177,9 +173,15 @@ fn kmeans_split(pts: MatRef<'_, f32>, members: &[u32], g: usize) -> Vec<Vec<u32>
         lloyd_means(sub.as_ref(), &lab, &mut cent);
         lab = assign(sub.as_ref(), cent.as_ref());
     }
+    group_by_label(&lab, g, |i| members[i])
+}
+
+/// The non-empty groups of points by label (`lab[i] < g`), point i named `member(i)`, in label
+/// order and, within a group, in point order.
+fn group_by_label(lab: &[usize], g: usize, member: impl Fn(usize) -> u32) -> Vec<Vec<u32>> {
     let mut out = vec![Vec::new(); g];
     for (i, &l) in lab.iter().enumerate() {
-        out[l].push(members[i]);
+        out[l].push(member(i));
     }
     out.retain(|v| !v.is_empty());
     out
@@ -218,15 +220,13 @@ pub fn clusters(pts: MatRef<'_, f32>, leaf: usize) -> Vec<Vec<u32>> {
         let mut cent = Mat::<f32>::zeros(g, pts.ncols());
         for _ in 0..GLOBAL_SWEEPS {
             lloyd_means(pts, &lab, &mut cent);
-            let parts: Vec<Vec<usize>> = (0..n).collect::<Vec<_>>().par_chunks(1024).map(|r| assign(pts.subrows(r[0], r.len()), cent.as_ref())).collect();
+            let parts: Vec<Vec<usize>> = (0..n.div_ceil(1024))
+                .into_par_iter()
+                .map(|b| assign(pts.subrows(b * 1024, 1024.min(n - b * 1024)), cent.as_ref()))
+                .collect();
             lab = parts.concat();
         }
-        let mut out = vec![Vec::new(); g];
-        for (i, &l) in lab.iter().enumerate() {
-            out[l].push(i as u32);
-        }
-        out.retain(|v| !v.is_empty());
-        cl = out;
+        cl = group_by_label(&lab, g, |i| i as u32);
     }
     cl
 }
@@ -241,6 +241,18 @@ pub struct ClusterIndex {
 impl ClusterIndex {
     /// Cluster `data` (n, d) and `queries` (m, d') (the dimensions may differ: each set is
     /// clustered on its own).
+    /// Whether an index pays for a search loop over `n` data and `m` query points in `d`
+    /// dimensions (below these sizes the brute engine is as fast).
+    pub fn pays_off(n: usize, m: usize, d: usize) -> bool {
+        n >= MIN_POINTS && m >= 2 * QUERY_LEAF && d >= 4
+    }
+
+    /// The index a refinement loop (ICP, ZoomOut) over these bases should reuse at every
+    /// iteration, or None when the shapes are small enough for the brute engine.
+    pub fn for_refinement(phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>) -> Option<ClusterIndex> {
+        Self::pays_off(phi1.nrows(), phi2.nrows(), phi1.ncols()).then(|| Self::build(phi1, phi2))
+    }
+
     pub fn build(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> ClusterIndex {
         let x32 = centred_f32(data, &col_means(data));
         let q32 = centred_f32(queries, &col_means(queries));
@@ -451,8 +463,7 @@ impl ClusterIndex {
 /// Exact nearest data row for every query row, pruned by clusters built for this call (module
 /// docs); small or low-dimensional problems go to the brute engine.
 pub fn nearest_clustered(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usize> {
-    let (n, d) = data.shape();
-    if n < MIN_POINTS || queries.nrows() < 2 * QUERY_LEAF || d < 4 {
+    if !ClusterIndex::pays_off(data.nrows(), queries.nrows(), data.ncols()) {
         return knn::nearest_brute(data, queries);
     }
     ClusterIndex::build(data, queries).nearest(data, queries)

@@ -79,16 +79,10 @@ pub fn fmap_to_p2p_indexed(
     let (k2, k1) = c12.shape();
     let (x, q) = if adjoint { (phi1.subcols(0, k1), t.as_ref()) } else { (t.as_ref(), phi2.subcols(0, k2)) };
     Ok(match index {
+        // (3-D embeddings go to kiddo's kd-tree, faster there than any GEMM engine.)
         Some(ix) if x.ncols() != 3 => ix.nearest_hinted(x, q, hint),
         _ => knn::nearest(x, q),
     })
-}
-
-/// The cluster index a refinement loop over these bases should use: `None` when the shapes are
-/// small enough for the brute engine.
-pub fn refinement_index(phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>) -> Option<ClusterIndex> {
-    (phi1.nrows() >= crate::knn_clustered::MIN_POINTS && phi2.nrows() >= 64 && phi1.ncols() >= 4)
-        .then(|| ClusterIndex::build(phi1, phi2))
 }
 
 /// Bijective fmap -> p2p (course 7.2): the permutation `p2p_21` minimising the summed squared

@@ -5,7 +5,8 @@
 //! variants that pass the mass `A2`, i.e. the M-weighted pseudo-inverse).
 
 use crate::error::{FmError, Result};
-use crate::p2p::{fmap_to_p2p_indexed, p2p_to_fmap, refinement_index};
+use crate::knn_clustered::ClusterIndex;
+use crate::p2p::{fmap_to_p2p_indexed, p2p_to_fmap};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
@@ -39,10 +40,22 @@ impl Default for IcpOptions {
     }
 }
 
-/// Result of a refinement: the map and how many iterations ran.
+/// Result of a refinement: the map and how many iterations ran, with the search index and the
+/// last point map of the loop, which [`Refined::p2p`] reuses.
 pub struct Refined {
     pub c12: Mat<f64>,
     pub iterations: usize,
+    index: Option<ClusterIndex>,
+    last_p2p: Option<Vec<usize>>,
+}
+
+impl Refined {
+    /// p2p_21 of the refined map (pyFM's `FM_to_p2p` on it), searched with the loop's cluster
+    /// index and its last map as the bound: the same exact map as [`crate::p2p::fmap_to_p2p`],
+    /// without building a second index. `phi1`/`phi2` are the bases given to the refinement.
+    pub fn p2p(&self, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<Vec<usize>> {
+        fmap_to_p2p_indexed(self.c12.as_ref(), phi1, phi2, adjoint, self.index.as_ref(), self.last_p2p.as_deref())
+    }
 }
 
 /// Spectral ICP (pyFM `icp_refine`): repeat { p2p_21 = NN(C12); C12 = Procrustes(Phi2^T M2
@@ -65,7 +78,7 @@ pub fn icp(
     let max_it = if opt.iters == 0 { 10_000 } else { opt.iters };
     let mut cur = c12.to_owned();
     let mut it = 0;
-    let index = refinement_index(p1, p2);
+    let index = ClusterIndex::for_refinement(p1, p2);
     let mut prev: Option<Vec<usize>> = None;
     while it < max_it {
         let p2p = fmap_to_p2p_indexed(cur.as_ref(), p1, p2, opt.adjoint, index.as_ref(), prev.as_deref())?;
@@ -79,7 +92,7 @@ pub fn icp(
             break;
         }
     }
-    Ok(Refined { c12: cur, iterations: it })
+    Ok(Refined { c12: cur, iterations: it, index, last_p2p: prev })
 }
 
 fn max_abs_diff(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
@@ -124,7 +137,7 @@ pub fn zoomout(
     let mut cur = c12.to_owned();
     let mut it = 0;
     // Clusters of the final bases serve every iteration (see knn_clustered).
-    let index = if grow > 0 { refinement_index(phi1.subcols(0, k1 + grow), phi2.subcols(0, k2 + grow)) } else { None };
+    let index = if grow > 0 { ClusterIndex::for_refinement(phi1.subcols(0, k1 + grow), phi2.subcols(0, k2 + grow)) } else { None };
     let mut prev: Option<Vec<usize>> = None;
     while cur.nrows().max(cur.ncols()) < k_final {
         let (c2, c1) = cur.shape();
@@ -135,7 +148,7 @@ pub fn zoomout(
         it += 1;
         on_iter(it, cur.nrows());
     }
-    Ok(Refined { c12: cur, iterations: it })
+    Ok(Refined { c12: cur, iterations: it, index, last_p2p: prev })
 }
 
 #[cfg(test)]

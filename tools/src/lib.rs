@@ -257,6 +257,33 @@ pub fn read_fmap_for(path: &str, s1: &Spectrum, s2: &Spectrum) -> Result<Mat<f64
     Ok(c)
 }
 
+/// fm-icp and fm-zoomout: check the refined map's output and the optional `--p2p-out` before any
+/// work ([`check_outputs`]).
+pub fn check_refined_outputs(out: Option<&str>, p2p_out: Option<&str>) -> Result<()> {
+    let mut outs = vec![out];
+    if let Some(p) = p2p_out {
+        outs.push(Some(p));
+    }
+    check_outputs(&outs)
+}
+
+/// fm-icp and fm-zoomout: write the refined C12 to `out` and, with `--p2p-out`, its point map
+/// p2p_21 (computed before anything is written, with the refinement's own search index).
+pub fn write_refined(
+    out: Option<&str>,
+    p2p_out: Option<&str>,
+    r: &fmcore::refine::Refined,
+    s1: &Spectrum,
+    s2: &Spectrum,
+    adjoint: bool,
+) -> Result<()> {
+    let p = p2p_out.map(|_| r.p2p(s1.evecs.as_ref(), s2.evecs.as_ref(), adjoint)).transpose()?;
+    if let (Some(path), Some(p)) = (p2p_out, &p) {
+        write_index_vec(Some(path), p)?;
+    }
+    write_matrix(out, r.c12.as_ref())
+}
+
 /// Refuse two outputs on stdout, and binary data on a terminal.
 pub fn check_outputs(outs: &[Option<&str>]) -> Result<()> {
     let on_stdout = outs.iter().filter(|o| matches!(o, None | Some("-"))).count();

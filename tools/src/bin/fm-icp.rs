@@ -3,8 +3,8 @@
 
 use clap::Parser;
 use fmcore::error::Result;
-use fmcore::{p2p, refine};
-use fmtools::{check_outputs, read_fmap_for, read_spectra_pair, run, write_index_vec, write_matrix, CommonArgs, Progress};
+use fmcore::refine;
+use fmtools::{check_refined_outputs, read_fmap_for, read_spectra_pair, run, write_refined, CommonArgs, Progress};
 
 const TOOL: &str = "fm-icp";
 
@@ -63,24 +63,12 @@ fn body(a: &Args) -> Result<()> {
         }
     }
     let out = a.output.as_deref();
-    let mut outs = vec![out];
-    if let Some(p) = &a.p2p_out {
-        outs.push(Some(p.as_str()));
-    }
-    check_outputs(&outs)?;
+    check_refined_outputs(out, a.p2p_out.as_deref())?;
     let (s1, s2) = read_spectra_pair(&a.s1, &a.s2, &a.c12)?;
     let c = read_fmap_for(&a.c12, &s1, &s2)?;
     let opt = refine::IcpOptions { iters: a.iters, tol: a.tol.unwrap_or(1e-10), tol_always: a.tol.is_some(), adjoint: a.adjoint };
     let prog = Progress::new(TOOL, a.common.quiet);
     let r = refine::icp(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, opt, &mut |it| prog.update(&format!("iteration {it}")))?;
     prog.done();
-    // Everything is computed before anything is written.
-    let p = match &a.p2p_out {
-        Some(_) => Some(p2p::fmap_to_p2p(r.c12.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), a.adjoint)?),
-        None => None,
-    };
-    if let (Some(path), Some(p)) = (&a.p2p_out, &p) {
-        write_index_vec(Some(path), p)?;
-    }
-    write_matrix(out, r.c12.as_ref())
+    write_refined(out, a.p2p_out.as_deref(), &r, &s1, &s2, a.adjoint)
 }

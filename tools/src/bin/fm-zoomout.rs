@@ -3,8 +3,8 @@
 
 use clap::Parser;
 use fmcore::error::Result;
-use fmcore::{p2p, refine};
-use fmtools::{check_outputs, read_fmap_for, read_spectra_pair, run, write_index_vec, write_matrix, CommonArgs, Progress};
+use fmcore::refine;
+use fmtools::{check_refined_outputs, read_fmap_for, read_spectra_pair, run, write_refined, CommonArgs, Progress};
 
 const TOOL: &str = "fm-zoomout";
 
@@ -55,11 +55,7 @@ fn main() {
 
 fn body(a: &Args) -> Result<()> {
     let out = a.output.as_deref();
-    let mut outs = vec![out];
-    if let Some(p) = &a.p2p_out {
-        outs.push(Some(p.as_str()));
-    }
-    check_outputs(&outs)?;
+    check_refined_outputs(out, a.p2p_out.as_deref())?;
     let (s1, s2) = read_spectra_pair(&a.s1, &a.s2, &a.c12)?;
     let c = read_fmap_for(&a.c12, &s1, &s2)?;
     let prog = Progress::new(TOOL, a.common.quiet);
@@ -68,12 +64,5 @@ fn body(a: &Args) -> Result<()> {
     })
     .map_err(|e| if e.kind == fmcore::error::ErrorKind::Input { e.context("--k-final") } else { e })?;
     prog.done();
-    let p = match &a.p2p_out {
-        Some(_) => Some(p2p::fmap_to_p2p(r.c12.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), false)?),
-        None => None,
-    };
-    if let (Some(path), Some(p)) = (&a.p2p_out, &p) {
-        write_index_vec(Some(path), p)?;
-    }
-    write_matrix(out, r.c12.as_ref())
+    write_refined(out, a.p2p_out.as_deref(), &r, &s1, &s2, false)
 }
