@@ -65,10 +65,6 @@ pub struct EigsOptions {
     pub seed: u64,
     /// Maximum number of restarts before giving up.
     pub max_restarts: usize,
-    /// Parallelism of the sparse solves.
-    pub par_solve: Par,
-    /// Parallelism of the dense products (re-orthogonalisation, restart).
-    pub par_gemm: Par,
 }
 
 impl EigsOptions {
@@ -81,8 +77,6 @@ impl EigsOptions {
             shift: None,
             seed: 0x5eed_f00d,
             max_restarts: 500,
-            par_solve: Par::Seq,
-            par_gemm: Par::Seq,
         }
     }
 }
@@ -160,24 +154,72 @@ enum Metric<'a> {
 
 impl Metric<'_> {
     /// B x (None for the identity: use x itself).
-    fn apply(&self, x: MatRef<'_, f64>, par: Par) -> Option<Mat<f64>> {
+    fn apply(&self, x: MatRef<'_, f64>) -> Option<Mat<f64>> {
         match self {
             Metric::Identity => None,
             Metric::Sparse(m) => {
                 let mut y = Mat::zeros(x.nrows(), x.ncols());
-                sparse_dense_matmul(y.as_mut(), Accum::Replace, m.as_ref(), x, 1.0, par);
+                sparse_dense_matmul(y.as_mut(), Accum::Replace, m.as_ref(), x, 1.0, Par::Seq);
                 Some(y)
             }
         }
     }
     /// Gram matrix X^T B X.
-    fn gram(&self, x: MatRef<'_, f64>, par: Par) -> Mat<f64> {
-        let bx = self.apply(x, par);
+    fn gram(&self, x: MatRef<'_, f64>) -> Mat<f64> {
+        let bx = self.apply(x);
         let bx = bx.as_ref().map(|m| m.as_ref()).unwrap_or(x);
-        let mut g = Mat::zeros(x.ncols(), x.ncols());
-        matmul(g.as_mut(), Accum::Replace, x.transpose(), bx, 1.0, par);
-        g
+        gemm_tn(x, bx)
     }
+}
+
+/// Rows per chunk of the row-split dense products. The split depends on n only, never on the
+/// number of threads, so every sum is formed in the same order and the results are the same on
+/// any number of threads.
+const ROW_CHUNK: usize = 2048;
+
+/// X^T Y (a x b) for tall X (n x a), Y (n x b): partial products over row chunks, computed in
+/// parallel and summed in chunk order. faer's own parallel GEMM does not split the inner
+/// dimension, which is the only long one here.
+fn gemm_tn(x: MatRef<'_, f64>, y: MatRef<'_, f64>) -> Mat<f64> {
+    use rayon::prelude::*;
+    let n = x.nrows();
+    let chunks = n.div_ceil(ROW_CHUNK).max(1);
+    let parts: Vec<Mat<f64>> = (0..chunks)
+        .into_par_iter()
+        .map(|c| {
+            let r0 = c * n / chunks;
+            let rows = (c + 1) * n / chunks - r0;
+            let mut p = Mat::zeros(x.ncols(), y.ncols());
+            matmul(p.as_mut(), Accum::Replace, x.subrows(r0, rows).transpose(), y.subrows(r0, rows), 1.0, Par::Seq);
+            p
+        })
+        .collect();
+    let mut parts = parts.into_iter();
+    let mut sum = parts.next().unwrap_or_else(|| Mat::zeros(x.ncols(), y.ncols()));
+    for p in parts {
+        sum += p;
+    }
+    sum
+}
+
+/// Run `f(row0, rows of x)` over row chunks of x in parallel (at most ROW_CHUNK rows each).
+fn for_row_chunks(x: MatMut<'_, f64>, row0: usize, f: &(dyn Fn(usize, MatMut<'_, f64>) + Sync)) {
+    let n = x.nrows();
+    if n <= ROW_CHUNK {
+        f(row0, x);
+        return;
+    }
+    let mid = n / 2;
+    let (top, bottom) = x.split_at_row_mut(mid);
+    rayon::join(|| for_row_chunks(top, row0, f), || for_row_chunks(bottom, row0 + mid, f));
+}
+
+/// Out (accum)= alpha X C for tall X (n x m) and small C (m x b), over row chunks in parallel.
+fn gemm_rows(out: MatMut<'_, f64>, accum: Accum, x: MatRef<'_, f64>, c: MatRef<'_, f64>, alpha: f64) {
+    for_row_chunks(out, 0, &|r0, part| {
+        let rows = part.nrows();
+        matmul(part, accum, x.subrows(r0, rows), c, alpha, Par::Seq);
+    });
 }
 
 /// Number of connected components of the graph of the nonzero off-diagonal entries of `w`.
@@ -197,39 +239,39 @@ fn pattern_components(w: &SparseColMat<usize, f64>) -> usize {
 
 /// One pass of block classical Gram-Schmidt: C = V^T B W, W -= V C. Returns C (m x b).
 /// The product is formed as (B W)^T V (b x m), the fast orientation for skinny W.
-fn gs_pass(v: MatRef<'_, f64>, mut w: MatMut<'_, f64>, metric: &Metric, par: Par) -> Mat<f64> {
+fn gs_pass(v: MatRef<'_, f64>, mut w: MatMut<'_, f64>, metric: &Metric) -> Mat<f64> {
     let (m, b) = (v.ncols(), w.ncols());
-    let mut ct = Mat::zeros(b, m);
     if m == 0 {
-        return ct.transpose().to_owned();
+        return Mat::zeros(m, b);
     }
-    {
-        let bw = metric.apply(w.as_ref(), par);
+    let c = {
+        let bw = metric.apply(w.as_ref());
         let bw = bw.as_ref().map(|x| x.as_ref()).unwrap_or(w.as_ref());
-        matmul(ct.as_mut(), Accum::Replace, bw.transpose(), v, 1.0, par);
-    }
-    matmul(w.as_mut(), Accum::Add, v, ct.transpose(), -1.0, par);
-    ct.transpose().to_owned()
+        // (B W)^T V (b x m) is the fast orientation for skinny W.
+        gemm_tn(bw, v).transpose().to_owned()
+    };
+    gemm_rows(w.as_mut(), Accum::Add, v, c.as_ref(), -1.0);
+    c
 }
 
 /// X <- X R^-1 for an upper-triangular R (b x b).
-fn right_solve_upper(x: &mut Mat<f64>, r: MatRef<'_, f64>, par: Par) {
+fn right_solve_upper(x: &mut Mat<f64>, r: MatRef<'_, f64>) {
     let b = r.nrows();
     let mut rinv = Mat::<f64>::identity(b, b);
     faer::linalg::triangular_solve::solve_upper_triangular_in_place(r, rinv.as_mut(), Par::Seq);
     let mut out = Mat::zeros(x.nrows(), b);
-    matmul(out.as_mut(), Accum::Replace, x.as_ref(), rinv.as_ref(), 1.0, par);
+    gemm_rows(out.as_mut(), Accum::Replace, x.as_ref(), rinv.as_ref(), 1.0);
     *x = out;
 }
 
 /// Cholesky-QR in the B inner product: X <- X R^-1 with X^T B X = R^T R. Returns R.
-fn chol_qr(x: &mut Mat<f64>, metric: &Metric, par: Par) -> Result<Mat<f64>> {
-    let g = metric.gram(x.as_ref(), par);
+fn chol_qr(x: &mut Mat<f64>, metric: &Metric) -> Result<Mat<f64>> {
+    let g = metric.gram(x.as_ref());
     let llt = g
         .llt(Side::Lower)
         .map_err(|_| FmError::numeric("eigensolver: block orthonormalisation failed (rank-deficient block)"))?;
     let r = llt.L().transpose().to_owned();
-    right_solve_upper(x, r.as_ref(), par);
+    right_solve_upper(x, r.as_ref());
     Ok(r)
 }
 
@@ -241,17 +283,34 @@ fn orthonormalize(
     w: &mut Mat<f64>,
     metric: &Metric,
     rng: &mut Rng,
-    par: Par,
     locked: usize,
 ) -> Result<(Mat<f64>, Mat<f64>)> {
     let b = w.ncols();
     let n = w.nrows();
-    let g0 = metric.gram(w.as_ref(), par);
+    let g0 = metric.gram(w.as_ref());
     let scale2 = (0..b).map(|i| g0[(i, i)]).fold(0.0, f64::max);
-    let mut c = gs_pass(v, w.as_mut(), metric, par);
+    // Local pass first: in exact arithmetic T V_j lies in the span of the last two blocks and the
+    // next one (the block three-term recurrence), so projecting out the last two blocks (2b
+    // columns, cheap) leaves only rounding-level components along the rest of the basis. The full
+    // pass after it then barely shrinks W, which lets the DGKS test below skip the second full
+    // pass: the basis is read twice per block instead of four times. After a restart the new
+    // block is coupled to every kept vector, the full pass shrinks W, and the second pass runs.
+    let nv = v.ncols();
+    let nloc = (2 * b).min(nv);
+    let mut c = Mat::<f64>::zeros(nv, b);
+    let g_before = if nloc < nv {
+        let cl = gs_pass(v.subcols(nv - nloc, nloc), w.as_mut(), metric);
+        c.as_mut().subrows_mut(nv - nloc, nloc).copy_from(&cl);
+        metric.gram(w.as_ref())
+    } else {
+        g0.clone()
+    };
+    if nv > 0 {
+        c += gs_pass(v, w.as_mut(), metric);
+    }
 
     // Rank-revealing orthonormalisation: G = W^T B W = U S U^T, Q = W U S^-1/2, R1 = S^1/2 U^T.
-    let g1 = metric.gram(w.as_ref(), par);
+    let g1 = metric.gram(w.as_ref());
     let evd = g1.self_adjoint_eigen(Side::Lower).map_err(|_| FmError::numeric("eigensolver: eigen-decomposition of a Gram matrix failed"))?;
     let s = evd.S().column_vector();
     let u = evd.U();
@@ -272,7 +331,7 @@ fn orthonormalize(
         }
     }
     let mut q = Mat::zeros(n, b);
-    matmul(q.as_mut(), Accum::Replace, w.as_ref(), scaled_u.as_ref(), 1.0, par);
+    gemm_rows(q.as_mut(), Accum::Replace, w.as_ref(), scaled_u.as_ref(), 1.0);
     for &i in &deflated {
         rng.fill(q.as_mut().subcols_mut(i, 1));
         // r1 row i stays 0: this direction of W_in is dropped (it is numerically in span(V)).
@@ -282,7 +341,7 @@ fn orthonormalize(
     // It is skipped when no column lost more than half its squared norm in the first pass (then
     // one pass already leaves orthogonality at rounding level: the DGKS criterion), and done twice
     // when random vectors came in.
-    let min_ratio = (0..b).map(|i| g1[(i, i)] / g0[(i, i)].max(f64::MIN_POSITIVE)).fold(f64::INFINITY, f64::min);
+    let min_ratio = (0..b).map(|i| g1[(i, i)] / g_before[(i, i)].max(f64::MIN_POSITIVE)).fold(f64::INFINITY, f64::min);
     let passes = if !deflated.is_empty() { 2 } else if min_ratio > 0.5 { 0 } else { 1 };
     // The leading `locked` columns of V are converged eigenvectors of T: T V_j is orthogonal to
     // them up to their residuals (u^T T v = theta u^T v + r_u^T v), so one pass against them is
@@ -290,17 +349,17 @@ fn orthonormalize(
     let skip = if deflated.is_empty() { locked.min(v.ncols()) } else { 0 };
     let va = v.subcols(skip, v.ncols() - skip);
     for _ in 0..passes {
-        let c2 = gs_pass(va, q.as_mut(), metric, par);
+        let c2 = gs_pass(va, q.as_mut(), metric);
         // W_in = V (C1 + C2 R1) + Q2 R1
         if va.ncols() > 0 {
             let rows = va.ncols();
-            matmul(c.as_mut().subrows_mut(skip, rows), Accum::Add, c2.as_ref(), r1.as_ref(), 1.0, par);
+            matmul(c.as_mut().subrows_mut(skip, rows), Accum::Add, c2.as_ref(), r1.as_ref(), 1.0, Par::Seq);
         }
     }
     // Q2 = Q3 R2 (Cholesky-QR, twice if not yet orthonormal to rounding).
-    let r2 = chol_qr(&mut q, metric, par)?;
+    let r2 = chol_qr(&mut q, metric)?;
     let mut r = &r2 * &r1;
-    let g3 = metric.gram(q.as_ref(), par);
+    let g3 = metric.gram(q.as_ref());
     let mut err = 0.0f64;
     for j in 0..b {
         for i in 0..b {
@@ -308,7 +367,7 @@ fn orthonormalize(
         }
     }
     if err > 1e-14 {
-        let r3 = chol_qr(&mut q, metric, par)?;
+        let r3 = chol_qr(&mut q, metric)?;
         r = &r3 * &r;
     }
     *w = q;
@@ -509,9 +568,9 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
     let mut evecs_a = evecs_a;
     fix_signs(evecs_a.as_mut());
     let mut wx = Mat::zeros(na, k);
-    sparse_dense_matmul(wx.as_mut(), Accum::Replace, w.as_ref(), evecs_a.as_ref(), 1.0, opts.par_solve);
+    sparse_dense_matmul(wx.as_mut(), Accum::Replace, w.as_ref(), evecs_a.as_ref(), 1.0, Par::Seq);
     let mut mx = Mat::zeros(na, k);
-    sparse_dense_matmul(mx.as_mut(), Accum::Replace, m_sparse.as_ref(), evecs_a.as_ref(), 1.0, opts.par_solve);
+    sparse_dense_matmul(mx.as_mut(), Accum::Replace, m_sparse.as_ref(), evecs_a.as_ref(), 1.0, Par::Seq);
     let mut max_res = 0.0f64;
     let window = evals[k - 1].abs() + shift;
     for j in 0..k {
@@ -522,8 +581,7 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
         }
         max_res = max_res.max(r2.sqrt() / window);
     }
-    let mut g = Mat::zeros(k, k);
-    matmul(g.as_mut(), Accum::Replace, evecs_a.transpose(), mx.as_ref(), 1.0, opts.par_gemm);
+    let g = gemm_tn(evecs_a.as_ref(), mx.as_ref());
     let mut orth = 0.0f64;
     for j in 0..k {
         for i in 0..k {
@@ -562,8 +620,19 @@ struct Ops<'a> {
 }
 
 /// Apply the shift-inverted operator in place: T X = D A^-1 D X (diagonal M) or A^-1 M X.
-fn apply_op(ops: &Ops, x: &mut Mat<f64>, par: Par) {
+/// The columns are solved in two halves in parallel (each column's solve is independent, and the
+/// split depends on the block size only, so the result does not depend on the thread count).
+fn apply_op(ops: &Ops, x: &mut Mat<f64>) {
     let (chol, m) = (ops.chol, ops.m);
+    let solve = |y: MatMut<'_, f64>| {
+        let half = y.ncols() / 2;
+        if half == 0 {
+            chol.solve_in_place_par(y, Par::Seq);
+            return;
+        }
+        let (left, right) = y.split_at_col_mut(half);
+        rayon::join(|| chol.solve_in_place_par(left, Par::Seq), || chol.solve_in_place_par(right, Par::Seq));
+    };
     match ops.d {
         Some(d) => {
             for j in 0..x.ncols() {
@@ -571,7 +640,7 @@ fn apply_op(ops: &Ops, x: &mut Mat<f64>, par: Par) {
                     x[(i, j)] *= d[i];
                 }
             }
-            chol.solve_in_place_par(x.as_mut(), par);
+            solve(x.as_mut());
             for j in 0..x.ncols() {
                 for i in 0..x.nrows() {
                     x[(i, j)] *= d[i];
@@ -580,8 +649,8 @@ fn apply_op(ops: &Ops, x: &mut Mat<f64>, par: Par) {
         }
         None => {
             let mut y = Mat::zeros(x.nrows(), x.ncols());
-            sparse_dense_matmul(y.as_mut(), Accum::Replace, m.as_ref(), x.as_ref(), 1.0, par);
-            chol.solve_in_place_par(y.as_mut(), par);
+            sparse_dense_matmul(y.as_mut(), Accum::Replace, m.as_ref(), x.as_ref(), 1.0, Par::Seq);
+            solve(y.as_mut());
             *x = y;
         }
     }
@@ -601,13 +670,12 @@ fn krylov_schur(
 ) -> Result<(Vec<f64>, Mat<f64>)> {
     let n = ops.chol.n();
     let metric = ops.metric;
-    let (ps, pg) = (opts.par_solve, opts.par_gemm);
     let mut rng = Rng(opts.seed);
     let mut v = Mat::<f64>::zeros(n, mmax + b);
     let mut h = Mat::<f64>::zeros(mmax + b, mmax + b);
     let mut w = Mat::<f64>::zeros(n, b);
     rng.fill(w.as_mut());
-    orthonormalize(v.as_ref().subcols(0, 0), &mut w, metric, &mut rng, pg, 0)?;
+    orthonormalize(v.as_ref().subcols(0, 0), &mut w, metric, &mut rng, 0)?;
     v.as_mut().subcols_mut(0, b).copy_from(&w);
     // Columns 0..l locked, l..m active (expanded), m..m+b the pending block.
     let (mut l, mut m) = (0usize, 0usize);
@@ -622,11 +690,11 @@ fn krylov_schur(
         while m + b <= mmax {
             let ts = Instant::now();
             w.copy_from(v.as_ref().subcols(m, b));
-            apply_op(ops, &mut w, ps);
+            apply_op(ops, &mut w);
             stats.solves += b;
             stats.t_solve += ts.elapsed().as_secs_f64();
             let to = Instant::now();
-            let (c, r) = orthonormalize(v.as_ref().subcols(0, m + b), &mut w, metric, &mut rng, pg, l)?;
+            let (c, r) = orthonormalize(v.as_ref().subcols(0, m + b), &mut w, metric, &mut rng, l)?;
             h.as_mut().submatrix_mut(0, m, m + b, b).copy_from(&c);
             h.as_mut().submatrix_mut(m + b, m, b, b).copy_from(&r);
             v.as_mut().subcols_mut(m + b, b).copy_from(&w);
@@ -668,14 +736,7 @@ fn krylov_schur(
             // Done: locked vectors plus the top kw Ritz vectors.
             let mut x = Mat::<f64>::zeros(n, k);
             x.as_mut().subcols_mut(0, l).copy_from(v.as_ref().subcols(0, l));
-            matmul(
-                x.as_mut().subcols_mut(l, kw),
-                Accum::Replace,
-                v.as_ref().subcols(l, nact),
-                y.as_ref().subcols(0, kw),
-                1.0,
-                pg,
-            );
+            gemm_rows(x.as_mut().subcols_mut(l, kw), Accum::Replace, v.as_ref().subcols(l, nact), y.as_ref().subcols(0, kw), 1.0);
             let mut all: Vec<(f64, usize)> = locked_theta.iter().copied().chain(theta[..kw].iter().copied()).zip(0..k).collect();
             all.sort_by(|a, b| b.0.total_cmp(&a.0));
             let th: Vec<f64> = all.iter().map(|p| p.0).collect();
@@ -698,23 +759,12 @@ fn krylov_schur(
         sel.extend((0..nact).filter(|&j| j >= kw || !lock[j]).take(n_unconv));
         let a = sel.len();
         let ysel = Mat::from_fn(nact, a, |i, j| y[(i, sel[j])]);
-        // V[:, l..l+a] = V[:, l..m] Ysel, by row chunks (no n x a temporary).
-        let chunk = 2048;
-        let mut tmp = Mat::<f64>::zeros(chunk, a);
-        let mut r0 = 0;
-        while r0 < n {
-            let rows = chunk.min(n - r0);
-            matmul(
-                tmp.as_mut().subrows_mut(0, rows),
-                Accum::Replace,
-                v.as_ref().submatrix(r0, l, rows, nact),
-                ysel.as_ref(),
-                1.0,
-                Par::Seq,
-            );
-            v.as_mut().submatrix_mut(r0, l, rows, a).copy_from(tmp.as_ref().subrows(0, rows));
-            r0 += rows;
-        }
+        // V[:, l..l+a] = V[:, l..m] Ysel, by row chunks in parallel (no n x a temporary).
+        for_row_chunks(v.as_mut(), 0, &|_, rows_v| {
+            let mut tmp = Mat::<f64>::zeros(rows_v.nrows(), a);
+            matmul(tmp.as_mut(), Accum::Replace, rows_v.as_ref().subcols(l, nact), ysel.as_ref(), 1.0, Par::Seq);
+            rows_v.subcols_mut(l, a).copy_from(&tmp);
+        });
         // The pending block moves to l + a.
         let pending = v.as_ref().subcols(m, b).to_owned();
         v.as_mut().subcols_mut(l + a, b).copy_from(&pending);

@@ -31,7 +31,10 @@ impl CommonArgs {
         } else {
             self.threads
         };
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+        // The main thread is worker 0 of the pool: a join or parallel loop started by the tool then
+        // runs its first half in place instead of handing all of it to a sleeping worker and
+        // blocking (that handoff cost fm-eigs 35 % of its Gram-Schmidt time with one thread).
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).use_current_thread().build_global();
         faer::set_global_parallelism(if n > 1 { faer::Par::rayon(n) } else { faer::Par::Seq });
     }
 }

@@ -23,8 +23,10 @@ Output .npz: evals (k,) ascending, evecs (n, k) float64 with Phi^T M Phi = I, ma
 areas, vertices (n,3) and faces (m,3) when known. Vertices with zero mass (isolated) are left out of the \
 problem and get 0 in every eigenvector (warning). Sign convention: the entry of largest |value| of each \
 eigenvector is positive; within repeated eigenvalues the basis is arbitrary (the subspace is not).\n\n\
-Threads: sequential by default (parallel solves and GEMMs measured slower on a shared 2-core machine); \
---threads N with N >= 2 runs the sparse solves on N threads.\n\n\
+Threads (--threads, default all cores): each block of right-hand sides is solved in two halves and the \
+Gram-Schmidt and restart products are split by row chunks; the split depends on the mesh only. The \
+factorisation and the small dense eigensolves use faer's parallelism, so the last digits can depend on \
+the thread count (never from run to run).\n\n\
 In Python: s = np.load('spec.npz'); s['evals'], s['evecs']  (pyFM: mesh.eigenvalues, mesh.eigenvectors)",
     after_help = "Examples:\n  \
 fm-eigs tr_reg_000.off -k 100 -o spec.npz\n  \
@@ -128,11 +130,6 @@ fn body(args: &Args) -> Result<()> {
     opts.block = args.block;
     opts.max_basis = args.max_basis;
     opts.seed = args.seed;
-    // Threads: measured on the shared 2-core machine (docs/eigs.md), Par::rayon(2) made the block
-    // solves 3-4x and the skinny re-orthogonalisation GEMMs 4x slower than Par::Seq, so the
-    // solver is sequential unless --threads N >= 2 is given explicitly (then the solves use N).
-    opts.par_solve = if args.common.threads >= 2 { faer::Par::rayon(args.common.threads) } else { faer::Par::Seq };
-    opts.par_gemm = faer::Par::Seq;
     let progress = Progress::new(TOOL, quiet);
     let eig = laplacian_eigs(&lap, &opts, &mut |msg| progress.update(msg)).map_err(|e| e.context(name))?;
     progress.done();
