@@ -180,7 +180,7 @@ def main():
     for name, mesh in meshes:
         nv = int(open(mesh).read(200).split("\n")[1].split()[0])
         for k in ks:
-            ours1, rss1, ev, stats = time_ours(mesh, k, threads=1)  # the default (sequential)
+            ours1, rss1, ev, stats = time_ours(mesh, k, threads=1)
             ours, rss, _, _ = time_ours(mesh, k, threads=2)
             big = name != "FAUST"
             res = {}
@@ -207,7 +207,7 @@ def main():
             print(row, flush=True)
             print("   ", stats, flush=True)
     print()
-    print("| mesh | vertices | k | fm-laplace + fm-eigs --threads 2 (s) | same, default sequential (s) | peak RSS fm-eigs (MB) "
+    print("| mesh | vertices | k | fm-laplace + fm-eigs, 2 threads = default (s) | same, --threads 1 (s) | peak RSS fm-eigs (MB) "
           "| pyFM pinned (s) | pyFM unpinned (s) | pyFM / ours (best vs best) | max rel. eigenvalue diff |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:

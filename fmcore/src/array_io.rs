@@ -244,18 +244,39 @@ pub fn read_npy_f64(bytes: &[u8]) -> Result<Array<f64>> {
 }
 
 /// Read a 2-D (or 1-D: one column) `.npy` buffer as a column-major matrix, widening like
-/// [`read_npy_f64`]. A Fortran-order little-endian f8 array (what our writers produce) is copied
-/// straight into the columns, without the two transpositions of the general path.
+/// [`read_npy_f64`]. Little-endian f8 arrays (what our writers and NumPy produce) go straight from
+/// the bytes into the columns in one pass, over blocks of columns in parallel: Fortran order is a
+/// plain copy, C order a blocked transposition (8 columns = one 64-byte row segment at a time).
+/// Other dtypes take the general path (convert, then transpose).
 pub fn read_npy_mat(bytes: &[u8], what: &str) -> Result<Mat<f64>> {
+    use rayon::prelude::*;
+    const BLOCK: usize = 8;
+    let f8 = |b: &[u8]| f64::from_le_bytes(b.try_into().unwrap());
     match le8_body(bytes, "<f8") {
-        Some(Ok((shape, true, body))) if shape.len() == 2 => {
-            let r = shape[0];
-            let mut m = Mat::<f64>::zeros(r, shape[1]);
-            for j in 0..shape[1] {
-                for (o, b) in m.col_as_slice_mut(j).iter_mut().zip(body[j * r * 8..(j + 1) * r * 8].chunks_exact(8)) {
-                    *o = f64::from_le_bytes(b.try_into().unwrap());
+        Some(Ok((shape, fortran, body))) if shape.len() == 2 => {
+            let (r, c) = (shape[0], shape[1]);
+            let mut m = Mat::<f64>::zeros(r, c);
+            m.as_mut().par_col_chunks_mut(BLOCK).enumerate().for_each(|(blk, cols)| {
+                let j0 = blk * BLOCK;
+                let mut cols: Vec<&mut [f64]> =
+                    cols.col_iter_mut().map(|c| c.try_as_col_major_mut().expect("contiguous column").as_slice_mut()).collect();
+                if fortran {
+                    for (jj, col) in cols.iter_mut().enumerate() {
+                        let j = j0 + jj;
+                        for (o, b) in col.iter_mut().zip(body[j * r * 8..(j + 1) * r * 8].chunks_exact(8)) {
+                            *o = f8(b);
+                        }
+                    }
+                } else {
+                    let w = cols.len();
+                    for i in 0..r {
+                        let row = &body[(i * c + j0) * 8..(i * c + j0 + w) * 8];
+                        for (col, b) in cols.iter_mut().zip(row.chunks_exact(8)) {
+                            col[i] = f8(b);
+                        }
+                    }
                 }
-            }
+            });
             Ok(m)
         }
         Some(Err(e)) => Err(e),
@@ -337,9 +358,20 @@ pub fn npy_mat(m: MatRef<'_, f64>) -> Vec<u8> {
 // ---------------------------------------------------------------------------------------------
 // NPZ
 
+/// The archive's bytes, shared between the zip reader and the zero-copy entry slices.
+#[derive(Clone)]
+struct SharedBytes(std::sync::Arc<Vec<u8>>);
+
+impl AsRef<[u8]> for SharedBytes {
+    fn as_ref(&self) -> &[u8] {
+        &self.0
+    }
+}
+
 /// A `.npz` archive read from memory.
 pub struct NpzIn {
-    archive: npyz::npz::NpzArchive<Cursor<Vec<u8>>>,
+    bytes: SharedBytes,
+    archive: npyz::npz::NpzArchive<Cursor<SharedBytes>>,
 }
 
 impl NpzIn {
@@ -347,9 +379,10 @@ impl NpzIn {
         if !is_npz(&bytes) {
             return Err(FmError::input("not a .npz archive"));
         }
-        let archive = npyz::npz::NpzArchive::new(Cursor::new(bytes))
+        let bytes = SharedBytes(std::sync::Arc::new(bytes));
+        let archive = npyz::npz::NpzArchive::new(Cursor::new(bytes.clone()))
             .map_err(|e| FmError::input(format!("not a valid .npz archive ({e})")))?;
-        Ok(NpzIn { archive })
+        Ok(NpzIn { bytes, archive })
     }
     pub fn names(&self) -> Vec<String> {
         self.archive.array_names().map(|s| s.to_string()).collect()
@@ -357,17 +390,32 @@ impl NpzIn {
     pub fn has(&self, name: &str) -> bool {
         self.archive.array_names().any(|n| n == name)
     }
-    /// The raw `.npy` bytes of one entry (decompressed), or None when absent.
-    fn entry_bytes(&mut self, name: &str) -> Result<Option<Vec<u8>>> {
+    /// The raw `.npy` bytes of one entry, or None when absent. A stored (uncompressed) entry, which
+    /// is what `np.savez` and our writers produce, is borrowed from the archive (CRC-checked) and
+    /// not copied; a deflated one (`np.savez_compressed`) is decompressed.
+    fn entry_bytes(&mut self, name: &str) -> Result<Option<std::borrow::Cow<'_, [u8]>>> {
         let fname = npyz::npz::file_name_from_array_name(name);
         let mut f = match self.archive.zip_archive().by_name(&fname) {
             Ok(f) => f,
             Err(npyz::zip::result::ZipError::FileNotFound) => return Ok(None),
             Err(e) => return Err(FmError::input(format!("array '{name}': {e}"))),
         };
+        if f.compression() == npyz::zip::CompressionMethod::Stored && f.compressed_size() == f.size() {
+            let (start, len, crc) = (f.data_start() as usize, f.size() as usize, f.crc32());
+            drop(f);
+            let all: &[u8] = self.bytes.as_ref();
+            let data = start
+                .checked_add(len)
+                .and_then(|end| all.get(start..end))
+                .ok_or_else(|| FmError::input(format!("array '{name}': the archive is truncated")))?;
+            if crc32fast::hash(data) != crc {
+                return Err(FmError::input(format!("array '{name}': CRC mismatch (corrupt archive)")));
+            }
+            return Ok(Some(std::borrow::Cow::Borrowed(data)));
+        }
         let mut buf = Vec::with_capacity(f.size() as usize);
         f.read_to_end(&mut buf).map_err(|e| FmError::input(format!("array '{name}': {e}")))?;
-        Ok(Some(buf))
+        Ok(Some(std::borrow::Cow::Owned(buf)))
     }
     pub fn f64(&mut self, name: &str) -> Result<Option<Array<f64>>> {
         match self.entry_bytes(name)? {
@@ -468,19 +516,48 @@ mod tests {
 
     #[test]
     fn matrix_reader_fast_and_general_paths_agree() {
-        let m = Mat::from_fn(7, 3, |i, j| (i * 10 + j) as f64 - 0.5);
-        // Fortran f8 (our writer): the direct path.
-        let f = npy_mat(m.as_ref());
-        let a = read_npy_mat(&f, "m").unwrap();
-        // C-order f8 of the same values: the general path.
-        let c: Vec<f64> = (0..7).flat_map(|i| (0..3).map(move |j| (i * 10 + j) as f64 - 0.5)).collect();
-        let b = read_npy_mat(&npy_f64(&[7, 3], &c), "m").unwrap();
-        for j in 0..3 {
-            for i in 0..7 {
-                assert_eq!(a[(i, j)], m[(i, j)]);
-                assert_eq!(b[(i, j)], m[(i, j)]);
+        // 13 x 19: two full 8-column blocks and a partial one.
+        let (r, c) = (13, 19);
+        let m = Mat::from_fn(r, c, |i, j| (i * 100 + j) as f64 - 0.5);
+        let rows: Vec<f64> = (0..r).flat_map(|i| (0..c).map(move |j| (i * 100 + j) as f64 - 0.5)).collect();
+        let fortran = npy_mat(m.as_ref());
+        let c_order = npy_f64(&[r, c], &rows);
+        // The general path (convert to C order, then transpose), as the reference.
+        let general = read_npy_f64(&c_order).unwrap().to_mat("m").unwrap();
+        for bytes in [&fortran, &c_order] {
+            let a = read_npy_mat(bytes, "m").unwrap();
+            assert_eq!(a.shape(), (r, c));
+            for j in 0..c {
+                for i in 0..r {
+                    assert_eq!(a[(i, j)], m[(i, j)]);
+                    assert_eq!(general[(i, j)], m[(i, j)]);
+                }
             }
+            assert!(read_npy_mat(&bytes[..bytes.len() - 8], "m").is_err());
         }
-        assert!(read_npy_mat(&f[..f.len() - 8], "m").is_err());
+    }
+
+    #[test]
+    fn npz_entries_stored_deflated_and_corrupt() {
+        use npyz::zip::{write::FileOptions, CompressionMethod, ZipWriter};
+        let data: Vec<f64> = (0..40).map(|v| v as f64).collect();
+        let npy = npy_f64(&[8, 5], &data);
+        // Deflated (np.savez_compressed): decompressed, same values.
+        let mut w = ZipWriter::new(Cursor::new(Vec::new()));
+        w.start_file("x.npy", FileOptions::default().compression_method(CompressionMethod::Deflated)).unwrap();
+        w.write_all(&npy).unwrap();
+        let deflated = w.finish().unwrap().into_inner();
+        let mut z = NpzIn::from_bytes(deflated).unwrap();
+        assert_eq!(z.req_f64("x").unwrap().data, data);
+        // Stored (np.savez, our writer): borrowed in place; a flipped byte in the data is caught.
+        let mut o = NpzOut::new();
+        o.add("x", npy.clone());
+        let stored = o.to_bytes().unwrap();
+        assert_eq!(NpzIn::from_bytes(stored.clone()).unwrap().mat("x").unwrap().unwrap()[(7, 4)], 39.0);
+        let at = stored.windows(npy.len()).position(|w| w == &npy[..]).unwrap() + npy.len() - 3;
+        let mut bad = stored.clone();
+        bad[at] ^= 0x55;
+        let err = NpzIn::from_bytes(bad).unwrap().mat("x").unwrap_err().to_string();
+        assert!(err.contains("CRC"), "{err}");
     }
 }

@@ -389,7 +389,7 @@ impl ClusterIndex {
                 // Scores against the centres, then the surviving clusters of each query.
                 let mut g = Mat::<f32>::zeros(p, c);
                 matmul(g.as_mut(), Accum::Replace, cf.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
-                let mut keep = vec![false; p];
+                let mut keep = vec![0u8; p];
                 for (i, &qi) in qs.iter().enumerate() {
                     let qi = qi as usize;
                     let gc = g.col_as_slice(i);
@@ -408,13 +408,15 @@ impl ClusterIndex {
                     // ||q - c_p||^2 >= qn + s32 - margin, and cluster p survives iff
                     // ||q - c_p|| - r_p <= ub, i.e. (both sides >= 0) qn + s32 - margin <= (ub + r_p)^2.
                     let base = qn[qi] - rounding_window(d, r, qn[qi]) as f64 - 8.0 * U32 * qn[qi];
-                    for ((kp, &v), &rp) in keep.iter_mut().zip(gc).zip(&rad) {
-                        let t = ub + rp;
-                        *kp |= base + v as f64 <= t * t;
+                    // Indexed over equal-length slices and u8 flags, so that the loop vectorises.
+                    let (gc, rad, keep) = (&gc[..p], &rad[..p], &mut keep[..p]);
+                    for j in 0..p {
+                        let t = ub + rad[j];
+                        keep[j] |= (base + gc[j] as f64 <= t * t) as u8;
                     }
                 }
                 // The union of the surviving clusters, gathered and screened.
-                let cand: Vec<usize> = (0..p).filter(|&pp| keep[pp]).collect();
+                let cand: Vec<usize> = (0..p).filter(|&pp| keep[pp] != 0).collect();
                 let nc: usize = cand.iter().map(|&pp| off[pp + 1] - off[pp]).sum();
                 let mut xb = Mat::<f32>::zeros(nc, d + 1);
                 for k in 0..=d {

@@ -155,7 +155,10 @@ fn parse_text_matrix(bytes: &[u8]) -> Result<fmcore::array_io::Array<f64>> {
 }
 
 /// Write bytes to `path` atomically (temporary file in the same folder, then rename), or to
-/// stdout when `path` is None or `-`. Nothing is left behind on failure.
+/// stdout when `path` is None or `-`. Nothing is left behind on failure. A reader sees either the
+/// old file or the whole new one, also when the tool is killed midway. There is no fsync (as
+/// `np.save`): it cost 10-30 ms per output file, more than the work of most tools at 5k vertices,
+/// and only matters for a power loss, where the last output may be lost but is never half there.
 pub fn write_output(path: Option<&str>, bytes: &[u8]) -> Result<()> {
     match path {
         None | Some("-") => {
@@ -173,7 +176,6 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let res = (|| -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
         std::fs::rename(&tmp, path)
     })();
     if let Err(e) = res {
