@@ -142,33 +142,39 @@ fn chunk_mins_body(g: &[f32], out: &mut [f32]) {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn chunk_mins_avx512(g: &[f32], out: &mut [f32]) {
-    chunk_mins_body(g, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn chunk_mins_avx2(g: &[f32], out: &mut [f32]) {
-    chunk_mins_body(g, out)
-}
-
-/// The same code compiled for the widest vector unit the CPU has (runtime detection).
-fn chunk_mins(g: &[f32], out: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the feature (checked just above).
-            return unsafe { chunk_mins_avx512(g, out) };
+/// `pub(crate) fn $name($args)`: `$body` (an `#[inline(always)]` function) compiled for the widest
+/// vector unit the CPU has, chosen at run time (AVX-512, AVX2, else the build's baseline). The
+/// code and its floating-point operations are the same in every version (no FMA contraction),
+/// so the result is too.
+macro_rules! widest_simd {
+    ($name:ident, $body:ident, ($($arg:ident: $ty:ty),*)) => {
+        pub(crate) fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                unsafe fn avx512($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU supports the feature (checked just above).
+                    return unsafe { avx512($($arg),*) };
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: as above.
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            $body($($arg),*)
         }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: as above.
-            return unsafe { chunk_mins_avx2(g, out) };
-        }
-    }
-    chunk_mins_body(g, out)
+    };
 }
+pub(crate) use widest_simd;
+
+widest_simd!(chunk_mins, chunk_mins_body, (g: &[f32], out: &mut [f32]));
 
 impl QueryState {
     /// Scan one block of f32 scores (s = ||x||^2 - 2 q.x for the data rows offset..);

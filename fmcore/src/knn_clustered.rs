@@ -40,6 +40,8 @@ const LLOYD_ITERS: usize = 4;
 /// [`MAX_GLOBAL_CLUSTERS`]; each costs a GEMM of n x clusters x d).
 const GLOBAL_SWEEPS: usize = 2;
 const MAX_GLOBAL_CLUSTERS: usize = 1024;
+/// Data leaves below which the centre scores are not pruned by groups of leaves.
+const MIN_GROUPED_LEAVES: usize = 64;
 /// Below this many data points the brute engine is as fast, even with an index built once.
 pub const MIN_POINTS: usize = 2048;
 /// For a single search the index is built for that search alone, which pays only for large sets.
@@ -64,6 +66,20 @@ fn sqdist_lanes(a: &[f64], b: &[f64]) -> f64 {
     }
     s
 }
+
+/// keep[p] |= (cluster p may hold the nearest neighbour): base + s32_p <= (ub + r_p)^2 (see
+/// [`ClusterIndex::nearest`]); indexed over equal-length slices and u8 flags so that it vectorises.
+#[inline(always)]
+fn mark_survivors_body(base: f64, ub: f64, s32: &[f32], rad: &[f64], keep: &mut [u8]) {
+    let p = keep.len();
+    let (s32, rad) = (&s32[..p], &rad[..p]);
+    for j in 0..p {
+        let t = ub + rad[j];
+        keep[j] |= (base + s32[j] as f64 <= t * t) as u8;
+    }
+}
+
+knn::widest_simd!(mark_survivors, mark_survivors_body, (base: f64, ub: f64, s32: &[f32], rad: &[f64], keep: &mut [u8]));
 
 /// The rows of `a` minus `mu`, as f32 (n, d).
 fn centred_f32(a: MatRef<'_, f64>, mu: &[f64]) -> Mat<f32> {
@@ -231,10 +247,41 @@ pub fn clusters(pts: MatRef<'_, f32>, leaf: usize) -> Vec<Vec<u32>> {
     cl
 }
 
+/// Leaf clusters reordered so that the leaves of each group are contiguous, and the group ranges
+/// (leaf indices `start..end`). The groups are k-means clusters of the leaf centres, about
+/// sqrt(leaves) of them; fewer than [`MIN_GROUPED_LEAVES`] leaves make one group.
+fn group_leaves(pts: MatRef<'_, f32>, leaves: Vec<Vec<u32>>) -> (Vec<Vec<u32>>, Vec<(usize, usize)>) {
+    let p = leaves.len();
+    if p < MIN_GROUPED_LEAVES {
+        return (leaves, vec![(0, p)]);
+    }
+    let d = pts.ncols();
+    let mut cent = Mat::<f32>::zeros(p, d);
+    for k in 0..d {
+        let col = pts.col(k);
+        for (c, m) in leaves.iter().enumerate() {
+            cent[(c, k)] = (m.iter().map(|&j| col[j as usize] as f64).sum::<f64>() / m.len() as f64) as f32;
+        }
+    }
+    let groups = kmeans_split(cent.as_ref(), &(0..p as u32).collect::<Vec<_>>(), (p as f64).sqrt().ceil() as usize);
+    let mut out = Vec::with_capacity(p);
+    let mut ranges = Vec::with_capacity(groups.len());
+    let mut slots: Vec<Option<Vec<u32>>> = leaves.into_iter().map(Some).collect();
+    for g in groups {
+        let start = out.len();
+        out.extend(g.iter().map(|&l| slots[l as usize].take().expect("a leaf is in one group")));
+        ranges.push((start, out.len()));
+    }
+    (out, ranges)
+}
+
 /// Clusters of the data and of the query points (module docs).
 #[derive(Debug, Clone)]
 pub struct ClusterIndex {
+    /// Data leaf clusters, the leaves of each group contiguous.
     data: Vec<Vec<u32>>,
+    /// Groups of data leaves: ranges of leaf indices.
+    groups: Vec<(usize, usize)>,
     queries: Vec<Vec<u32>>,
 }
 
@@ -256,8 +303,9 @@ impl ClusterIndex {
     pub fn build(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> ClusterIndex {
         let x32 = centred_f32(data, &col_means(data));
         let q32 = centred_f32(queries, &col_means(queries));
-        let (data, queries) = rayon::join(|| clusters(x32.as_ref(), LEAF), || clusters(q32.as_ref(), QUERY_LEAF));
-        ClusterIndex { data, queries }
+        let ((data, groups), queries) =
+            rayon::join(|| group_leaves(x32.as_ref(), clusters(x32.as_ref(), LEAF)), || clusters(q32.as_ref(), QUERY_LEAF));
+        ClusterIndex { data, groups, queries }
     }
 
     fn fits(&self, n: usize, m: usize) -> bool {
@@ -351,7 +399,35 @@ impl ClusterIndex {
         for cc in 0..p {
             cf[(cc, d)] = cn[cc] as f32;
         }
-        let r = xn.iter().chain(cn.iter()).cloned().fold(0.0, f64::max).sqrt();
+        // Two levels (when a hint gives the bounds): groups of leaves get a centre (the f32 mean of
+        // their leaf centres) and a radius R_g = max over their leaves of ||c_p - c_g|| + r_p, which
+        // bounds every member point. A group with ||q - c_g|| - R_g > u(q) drops all its leaves, so
+        // most leaf centres are never scored.
+        let ng = self.groups.len();
+        let two_level = hint.is_some() && ng > 1;
+        let mut gf = Mat::<f32>::zeros(if two_level { ng } else { 0 }, d + 1);
+        let mut grad = vec![0.0f64; if two_level { ng } else { 0 }];
+        let mut gn_max = 0.0f64;
+        if two_level {
+            for (gi, &(s0, e0)) in self.groups.iter().enumerate() {
+                let mut g2 = 0.0f64;
+                for k in 0..d {
+                    let seg = &cf.col_as_slice(k)[s0..e0];
+                    let m32 = (seg.iter().map(|&v| v as f64).sum::<f64>() / seg.len() as f64) as f32;
+                    gf[(gi, k)] = m32;
+                    g2 += m32 as f64 * m32 as f64;
+                }
+                gf[(gi, d)] = g2 as f32;
+                gn_max = gn_max.max(g2);
+                let mut rg = 0.0f64;
+                for pp in s0..e0 {
+                    let dd: f64 = (0..d).map(|k| (cf[(pp, k)] as f64 - gf[(gi, k)] as f64).powi(2)).sum();
+                    rg = rg.max(dd.sqrt() + rad[pp]);
+                }
+                grad[gi] = rg * (1.0 + 1e-10);
+            }
+        }
+        let r = xn.iter().chain(cn.iter()).cloned().fold(gn_max, f64::max).sqrt();
         // Queries in cluster order, augmented as [-2 q32, 1], with ||q32||^2 in f64 (indexed by
         // the original query number).
         let qorder: Vec<u32> = self.queries.concat();
@@ -386,33 +462,66 @@ impl ClusterIndex {
             .map(|(ci, qs)| {
                 let c = qs.len();
                 let qblk = qf.as_ref().subrows(qoff[ci], c);
-                // Scores against the centres, then the surviving clusters of each query.
-                let mut g = Mat::<f32>::zeros(p, c);
-                matmul(g.as_mut(), Accum::Replace, cf.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
+                // ||q - c||^2 >= qn + s32 - margin for any centre c with f32 score s32, and a cluster
+                // (or group) of radius rho can hold the nearest neighbour only if ||q - c|| - rho <= ub,
+                // i.e. (both sides >= 0) qn + s32 - margin <= (ub + rho)^2. `base` = qn - margin.
+                let base_of = |qi: usize| qn[qi] - rounding_window(d, r, qn[qi]) as f64 - 8.0 * U32 * qn[qi];
+                let ub_of = |ub2: f64| ub2.sqrt() * (1.0 + 1e-10);
                 let mut keep = vec![0u8; p];
-                for (i, &qi) in qs.iter().enumerate() {
-                    let qi = qi as usize;
-                    let gc = g.col_as_slice(i);
-                    let q = &qr[qi * d..(qi + 1) * d];
-                    let ub2 = match hint {
-                        Some(h) => sqdist_lanes(q, &xr[h[qi] * d..(h[qi] + 1) * d]),
-                        None => {
-                            let p0 = gc.iter().enumerate().fold((0usize, f32::INFINITY), |b, (pp, &v)| if v < b.1 { (pp, v) } else { b }).0;
-                            order[off[p0]..off[p0 + 1]]
-                                .iter()
-                                .map(|&j| sqdist_lanes(q, &xr[j as usize * d..(j as usize + 1) * d]))
-                                .fold(f64::INFINITY, f64::min)
+                if let (true, Some(h)) = (two_level, hint) {
+                    // Groups first, then the leaves of the groups that survive for some query.
+                    let mut gg = Mat::<f32>::zeros(ng, c);
+                    matmul(gg.as_mut(), Accum::Replace, gf.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
+                    let mut gkeep = vec![0u8; ng];
+                    let bounds: Vec<(f64, f64)> = qs
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &qi)| {
+                            let qi = qi as usize;
+                            let q = &qr[qi * d..(qi + 1) * d];
+                            let b = (base_of(qi), ub_of(sqdist_lanes(q, &xr[h[qi] * d..(h[qi] + 1) * d])));
+                            mark_survivors(b.0, b.1, gg.col_as_slice(i), &grad, &mut gkeep);
+                            b
+                        })
+                        .collect();
+                    // Runs of consecutive surviving groups are contiguous leaf ranges: one GEMM each.
+                    let mut gi = 0;
+                    let mut gl = Mat::<f32>::zeros(0, 0);
+                    while gi < ng {
+                        if gkeep[gi] == 0 {
+                            gi += 1;
+                            continue;
                         }
-                    };
-                    let ub = ub2.sqrt() * (1.0 + 1e-10);
-                    // ||q - c_p||^2 >= qn + s32 - margin, and cluster p survives iff
-                    // ||q - c_p|| - r_p <= ub, i.e. (both sides >= 0) qn + s32 - margin <= (ub + r_p)^2.
-                    let base = qn[qi] - rounding_window(d, r, qn[qi]) as f64 - 8.0 * U32 * qn[qi];
-                    // Indexed over equal-length slices and u8 flags, so that the loop vectorises.
-                    let (gc, rad, keep) = (&gc[..p], &rad[..p], &mut keep[..p]);
-                    for j in 0..p {
-                        let t = ub + rad[j];
-                        keep[j] |= (base + gc[j] as f64 <= t * t) as u8;
+                        let s0 = self.groups[gi].0;
+                        while gi < ng && gkeep[gi] != 0 {
+                            gi += 1;
+                        }
+                        let e0 = self.groups[gi - 1].1;
+                        gl.resize_with(e0 - s0, c, |_, _| 0.0);
+                        matmul(gl.as_mut(), Accum::Replace, cf.as_ref().subrows(s0, e0 - s0), qblk.transpose(), 1.0f32, Par::Seq);
+                        for (i, &(base, ub)) in bounds.iter().enumerate() {
+                            mark_survivors(base, ub, gl.col_as_slice(i), &rad[s0..e0], &mut keep[s0..e0]);
+                        }
+                    }
+                } else {
+                    // Scores against every centre, then the surviving clusters of each query.
+                    let mut g = Mat::<f32>::zeros(p, c);
+                    matmul(g.as_mut(), Accum::Replace, cf.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
+                    for (i, &qi) in qs.iter().enumerate() {
+                        let qi = qi as usize;
+                        let gc = g.col_as_slice(i);
+                        let q = &qr[qi * d..(qi + 1) * d];
+                        let ub2 = match hint {
+                            Some(h) => sqdist_lanes(q, &xr[h[qi] * d..(h[qi] + 1) * d]),
+                            None => {
+                                let p0 = gc.iter().enumerate().fold((0usize, f32::INFINITY), |b, (pp, &v)| if v < b.1 { (pp, v) } else { b }).0;
+                                order[off[p0]..off[p0 + 1]]
+                                    .iter()
+                                    .map(|&j| sqdist_lanes(q, &xr[j as usize * d..(j as usize + 1) * d]))
+                                    .fold(f64::INFINITY, f64::min)
+                            }
+                        };
+                        mark_survivors(base_of(qi), ub_of(ub2), gc, &rad, &mut keep);
                     }
                 }
                 // The union of the surviving clusters, gathered and screened.
@@ -523,12 +632,23 @@ mod tests {
         let index = ClusterIndex::build(x.as_ref(), q.as_ref());
         let rot = Mat::from_fn(d, d, |i, j| if i == j { 0.9 } else if (i + 1) % d == j { 0.3 } else { 0.0 });
         let mix = sheet(d, d, 23, 1.0);
+        // The index has groups of leaves (the two-level pruning with hints is exercised below).
+        assert!(index.groups.len() > 1);
+        let mut next = 0;
+        for &(s0, e0) in &index.groups {
+            assert!(s0 == next && e0 > s0, "group ranges partition the leaves");
+            next = e0;
+        }
+        assert_eq!(next, index.data.len());
+        let truth = knn::nearest_naive(x.as_ref(), q.as_ref());
         for a in [rot, mix] {
             let xa = &x * &a;
-            assert_eq!(index.nearest(xa.as_ref(), q.as_ref()), knn::nearest_naive(xa.as_ref(), q.as_ref()));
+            let expect = knn::nearest_naive(xa.as_ref(), q.as_ref());
+            assert_eq!(index.nearest(xa.as_ref(), q.as_ref()), expect);
+            // A stale hint (the answer in another embedding, as ZoomOut's previous map).
+            assert_eq!(index.nearest_hinted(xa.as_ref(), q.as_ref(), Some(&truth)), expect);
         }
         // Hints: the answer itself, a poor guess, and an invalid one (ignored).
-        let truth = knn::nearest_naive(x.as_ref(), q.as_ref());
         let poor: Vec<usize> = (0..m).map(|i| (i * 37) % n).collect();
         for h in [&truth, &poor, &vec![n; m]] {
             assert_eq!(index.nearest_hinted(x.as_ref(), q.as_ref(), Some(h)), truth);
