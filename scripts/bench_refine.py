@@ -14,7 +14,8 @@ the final p2p map), ICP 10 iterations (pyFM icp_refine nit=10, with the final p2
 p2p conversion of a 100x100 map (pyFM FM_to_p2p). Ours: one CLI process per task, start-up and
 .npz reading included. pyFM: in a child process, timed around the call only (imports and loading
 not counted, which favours pyFM), once with OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 and once
-unpinned; the faster is quoted. On the 62k pair pyFM's ZoomOut at step 1 would take ~20 min, so it
+unpinned; the faster is quoted. On the 5k pair both sides run 3 times per configuration and the
+fastest run is quoted (REPEAT_SMALL); the 62k pair runs once. On the 62k pair pyFM's ZoomOut at step 1 would take ~20 min, so it
 runs there with --step 10 (8 iterations) for both sides, and pyFM only pinned (one run), unless
 --full is given (then also pyFM unpinned, and our full step-1 schedule). Accuracy: mean geodesic error x100 (normalised by sqrt(area)) of both
 final maps and their agreement.
@@ -64,21 +65,29 @@ print(json.dumps(dt))
 """
 
 
-def pyfm_time(s1, s2, c, task, arg, out, pinned_only=False):
+# Runs per configuration on the 5k pair (fastest quoted, both sides).
+REPEAT_SMALL = 3
+
+
+def pyfm_time(s1, s2, c, task, arg, out, pinned_only=False, repeat=1):
     base = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")}
     res = []
     envs = [dict(base, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")] + ([] if pinned_only else [base])
     for env in envs:
-        r = subprocess.run([sys.executable, "-c", PYFM_WORKER, str(s1), str(s2), str(c), task, str(arg), str(out)],
-                           check=True, capture_output=True, env=env)
-        res.append(json.loads(r.stdout))
+        for _ in range(repeat):
+            r = subprocess.run([sys.executable, "-c", PYFM_WORKER, str(s1), str(s2), str(c), task, str(arg), str(out)],
+                               check=True, capture_output=True, env=env)
+            res.append(json.loads(r.stdout))
     return min(res)
 
 
-def ours_time(args):
-    t = time.perf_counter()
-    subprocess.run([str(BIN / args[0]), *map(str, args[1:])], check=True, capture_output=True)
-    return time.perf_counter() - t
+def ours_time(args, repeat=1):
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        subprocess.run([str(BIN / args[0]), *map(str, args[1:])], check=True, capture_output=True)
+        best = min(best, time.perf_counter() - t)
+    return best
 
 
 def pyfm_spectrum(mesh, k, out):
@@ -182,6 +191,7 @@ def run_case(name, s1, s2, c20, gt, d, full, big):
     tasks = [("zoomout", 1 if (full or not big) else 10), ("icp", 10), ("p2p", 100)]
     if big and full:
         tasks.insert(1, ("zoomout_ours_step1", 1))
+    rep = 1 if big else REPEAT_SMALL
     for task, arg in tasks:
         if task == "p2p":
             cin = d / f"{name}_C100.npy"
@@ -190,17 +200,17 @@ def run_case(name, s1, s2, c20, gt, d, full, big):
             cin = c20
         po, pp = d / f"{name}_{task}_ours.npy", d / f"{name}_{task}_pyfm.npy"
         if task.startswith("zoomout"):
-            t_o = ours_time(["fm-zoomout", s1, s2, cin, "--k-final", 100, "--step", arg, "-o", d / "Cz.npy", "--p2p-out", po])
+            t_o = ours_time(["fm-zoomout", s1, s2, cin, "--k-final", 100, "--step", arg, "-o", d / "Cz.npy", "--p2p-out", po], rep)
         elif task == "icp":
-            t_o = ours_time(["fm-icp", s1, s2, cin, "--iters", arg, "-o", d / "Ci.npy", "--p2p-out", po])
+            t_o = ours_time(["fm-icp", s1, s2, cin, "--iters", arg, "-o", d / "Ci.npy", "--p2p-out", po], rep)
         else:
-            t_o = ours_time(["fm-p2p", s1, s2, cin, "-o", po])
+            t_o = ours_time(["fm-p2p", s1, s2, cin, "-o", po], rep)
         if task == "zoomout_ours_step1":
             e = geodesic_error(s1, np.load(po), x2, x1)
             rows.append(dict(case=name, task="zoomout 20->100 step 1 (ours only)", ours_s=round(t_o, 3), err_ours=round(100 * e, 3)))
             print(rows[-1], flush=True)
             continue
-        t_p = pyfm_time(s1, s2, cin, task, arg, pp, pinned_only=big and not full)
+        t_p = pyfm_time(s1, s2, cin, task, arg, pp, pinned_only=big and not full, repeat=rep)
         po_, pp_ = np.load(po), np.load(pp)
         label = {"zoomout": f"zoomout 20->100 step {arg}", "icp": "icp 10 it (k=20)", "p2p": "p2p k=100"}[task]
         row = dict(case=name, task=label, ours_s=round(t_o, 3), pyfm_s=round(t_p, 3), speedup=round(t_p / t_o, 1),

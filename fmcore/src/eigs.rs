@@ -41,6 +41,7 @@
 use crate::cholesky::SparseCholesky;
 use crate::error::{FmError, Result};
 use crate::laplacian::{Laplacian, Mass};
+use crate::tall::{for_row_chunks, gemm_rows, gemm_tn};
 use faer::linalg::matmul::matmul;
 use faer::sparse::linalg::matmul::sparse_dense_matmul;
 use faer::sparse::{SparseColMat, Triplet};
@@ -170,56 +171,6 @@ impl Metric<'_> {
         let bx = bx.as_ref().map(|m| m.as_ref()).unwrap_or(x);
         gemm_tn(x, bx)
     }
-}
-
-/// Rows per chunk of the row-split dense products. The split depends on n only, never on the
-/// number of threads, so every sum is formed in the same order and the results are the same on
-/// any number of threads.
-const ROW_CHUNK: usize = 2048;
-
-/// X^T Y (a x b) for tall X (n x a), Y (n x b): partial products over row chunks, computed in
-/// parallel and summed in chunk order. faer's own parallel GEMM does not split the inner
-/// dimension, which is the only long one here.
-fn gemm_tn(x: MatRef<'_, f64>, y: MatRef<'_, f64>) -> Mat<f64> {
-    use rayon::prelude::*;
-    let n = x.nrows();
-    let chunks = n.div_ceil(ROW_CHUNK).max(1);
-    let parts: Vec<Mat<f64>> = (0..chunks)
-        .into_par_iter()
-        .map(|c| {
-            let r0 = c * n / chunks;
-            let rows = (c + 1) * n / chunks - r0;
-            let mut p = Mat::zeros(x.ncols(), y.ncols());
-            matmul(p.as_mut(), Accum::Replace, x.subrows(r0, rows).transpose(), y.subrows(r0, rows), 1.0, Par::Seq);
-            p
-        })
-        .collect();
-    let mut parts = parts.into_iter();
-    let mut sum = parts.next().unwrap_or_else(|| Mat::zeros(x.ncols(), y.ncols()));
-    for p in parts {
-        sum += p;
-    }
-    sum
-}
-
-/// Run `f(row0, rows of x)` over row chunks of x in parallel (at most ROW_CHUNK rows each).
-fn for_row_chunks(x: MatMut<'_, f64>, row0: usize, f: &(dyn Fn(usize, MatMut<'_, f64>) + Sync)) {
-    let n = x.nrows();
-    if n <= ROW_CHUNK {
-        f(row0, x);
-        return;
-    }
-    let mid = n / 2;
-    let (top, bottom) = x.split_at_row_mut(mid);
-    rayon::join(|| for_row_chunks(top, row0, f), || for_row_chunks(bottom, row0 + mid, f));
-}
-
-/// Out (accum)= alpha X C for tall X (n x m) and small C (m x b), over row chunks in parallel.
-fn gemm_rows(out: MatMut<'_, f64>, accum: Accum, x: MatRef<'_, f64>, c: MatRef<'_, f64>, alpha: f64) {
-    for_row_chunks(out, 0, &|r0, part| {
-        let rows = part.nrows();
-        matmul(part, accum, x.subrows(r0, rows), c, alpha, Par::Seq);
-    });
 }
 
 /// Number of connected components of the graph of the nonzero off-diagonal entries of `w`.

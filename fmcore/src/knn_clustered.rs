@@ -15,13 +15,17 @@
 //!   in `Phi1 C12^T` follow those in `Phi1` when C12 is near-orthogonal; when it is not, the
 //!   pruning is weaker but the result still exact).
 //! - [`ClusterIndex::nearest`]: data cluster p gets its mean c_p (rounded to f32) and radius
-//!   r_p = max ||x - c_p|| over its members (f64). For one cluster of queries, the scores of every
-//!   query against every centre come from one f32 GEMM (the augmented-score trick of the brute
-//!   engine, with its rounding window E): ||q - c_p||^2 >= ||q||^2 + s32_p - E. The exact distance
-//!   to the best member of the nearest centre's cluster bounds the nearest distance u(q) from
-//!   above, and cluster p can hold the nearest neighbour only if ||q - c_p|| - r_p <= u(q). The
-//!   union of the surviving clusters of the query cluster is screened by f32 GEMM and the
-//!   candidates compared with the exact f64 distance, as in the brute engine.
+//!   r_p = max ||x - c_p|| over its members (f64). Each query q has an upper bound u(q) on its
+//!   nearest distance: the exact distance to a hint (the previous iteration's match), or else to
+//!   the best member of the cluster nearest to its query cluster's centre. Cluster p can hold the
+//!   nearest neighbour only if ||q - c_p|| - r_p <= u(q). For one cluster of queries (centre c_Q):
+//!   1. the triangle inequality through c_Q, ||q - c_p|| >= ||c_Q - c_p|| - ||q - c_Q||, drops
+//!      most clusters at O(1) per query and cluster (no dot products);
+//!   2. the survivors' centres are scored against the queries by one f32 GEMM (the
+//!      augmented-score trick of the brute engine, with its rounding window E):
+//!      ||q - c_p||^2 >= ||q||^2 + s32_p - E, and the test is applied per query;
+//!   3. the union of the surviving clusters is screened by f32 GEMM and the candidates compared
+//!      with the exact f64 distance, as in the brute engine.
 
 use crate::knn::{self, col, col_means, exact_argmin, rounding_window, row_major, QueryState, CHUNK, U32};
 use faer::linalg::matmul::matmul;
@@ -40,8 +44,6 @@ const LLOYD_ITERS: usize = 4;
 /// [`MAX_GLOBAL_CLUSTERS`]; each costs a GEMM of n x clusters x d).
 const GLOBAL_SWEEPS: usize = 2;
 const MAX_GLOBAL_CLUSTERS: usize = 1024;
-/// Data leaves below which the centre scores are not pruned by groups of leaves.
-const MIN_GROUPED_LEAVES: usize = 64;
 /// Below this many data points the brute engine is as fast, even with an index built once.
 pub const MIN_POINTS: usize = 2048;
 /// For a single search the index is built for that search alone, which pays only for large sets.
@@ -80,6 +82,29 @@ fn mark_survivors_body(base: f64, ub: f64, s32: &[f32], rad: &[f64], keep: &mut 
 }
 
 knn::widest_simd!(mark_survivors, mark_survivors_body, (base: f64, ub: f64, s32: &[f32], rad: &[f64], keep: &mut [u8]));
+
+/// keep[j] |= (v[j] <= t).
+#[inline(always)]
+fn mark_at_most_body(t: f64, v: &[f64], keep: &mut [u8]) {
+    let v = &v[..keep.len()];
+    for j in 0..keep.len() {
+        keep[j] |= (v[j] <= t) as u8;
+    }
+}
+
+knn::widest_simd!(mark_at_most, mark_at_most_body, (t: f64, v: &[f64], keep: &mut [u8]));
+
+/// out[j] += (src[j] - a)^2, in f64.
+#[inline(always)]
+fn add_sq_diff_body(a: f64, src: &[f32], out: &mut [f64]) {
+    let src = &src[..out.len()];
+    for j in 0..out.len() {
+        let t = src[j] as f64 - a;
+        out[j] += t * t;
+    }
+}
+
+knn::widest_simd!(add_sq_diff, add_sq_diff_body, (a: f64, src: &[f32], out: &mut [f64]));
 
 /// The rows of `a` minus `mu`, as f32 (n, d).
 fn centred_f32(a: MatRef<'_, f64>, mu: &[f64]) -> Mat<f32> {
@@ -247,41 +272,10 @@ pub fn clusters(pts: MatRef<'_, f32>, leaf: usize) -> Vec<Vec<u32>> {
     cl
 }
 
-/// Leaf clusters reordered so that the leaves of each group are contiguous, and the group ranges
-/// (leaf indices `start..end`). The groups are k-means clusters of the leaf centres, about
-/// sqrt(leaves) of them; fewer than [`MIN_GROUPED_LEAVES`] leaves make one group.
-fn group_leaves(pts: MatRef<'_, f32>, leaves: Vec<Vec<u32>>) -> (Vec<Vec<u32>>, Vec<(usize, usize)>) {
-    let p = leaves.len();
-    if p < MIN_GROUPED_LEAVES {
-        return (leaves, vec![(0, p)]);
-    }
-    let d = pts.ncols();
-    let mut cent = Mat::<f32>::zeros(p, d);
-    for k in 0..d {
-        let col = pts.col(k);
-        for (c, m) in leaves.iter().enumerate() {
-            cent[(c, k)] = (m.iter().map(|&j| col[j as usize] as f64).sum::<f64>() / m.len() as f64) as f32;
-        }
-    }
-    let groups = kmeans_split(cent.as_ref(), &(0..p as u32).collect::<Vec<_>>(), (p as f64).sqrt().ceil() as usize);
-    let mut out = Vec::with_capacity(p);
-    let mut ranges = Vec::with_capacity(groups.len());
-    let mut slots: Vec<Option<Vec<u32>>> = leaves.into_iter().map(Some).collect();
-    for g in groups {
-        let start = out.len();
-        out.extend(g.iter().map(|&l| slots[l as usize].take().expect("a leaf is in one group")));
-        ranges.push((start, out.len()));
-    }
-    (out, ranges)
-}
-
 /// Clusters of the data and of the query points (module docs).
 #[derive(Debug, Clone)]
 pub struct ClusterIndex {
-    /// Data leaf clusters, the leaves of each group contiguous.
     data: Vec<Vec<u32>>,
-    /// Groups of data leaves: ranges of leaf indices.
-    groups: Vec<(usize, usize)>,
     queries: Vec<Vec<u32>>,
 }
 
@@ -303,9 +297,8 @@ impl ClusterIndex {
     pub fn build(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> ClusterIndex {
         let x32 = centred_f32(data, &col_means(data));
         let q32 = centred_f32(queries, &col_means(queries));
-        let ((data, groups), queries) =
-            rayon::join(|| group_leaves(x32.as_ref(), clusters(x32.as_ref(), LEAF)), || clusters(q32.as_ref(), QUERY_LEAF));
-        ClusterIndex { data, groups, queries }
+        let (data, queries) = rayon::join(|| clusters(x32.as_ref(), LEAF), || clusters(q32.as_ref(), QUERY_LEAF));
+        ClusterIndex { data, queries }
     }
 
     fn fits(&self, n: usize, m: usize) -> bool {
@@ -399,35 +392,7 @@ impl ClusterIndex {
         for cc in 0..p {
             cf[(cc, d)] = cn[cc] as f32;
         }
-        // Two levels (when a hint gives the bounds): groups of leaves get a centre (the f32 mean of
-        // their leaf centres) and a radius R_g = max over their leaves of ||c_p - c_g|| + r_p, which
-        // bounds every member point. A group with ||q - c_g|| - R_g > u(q) drops all its leaves, so
-        // most leaf centres are never scored.
-        let ng = self.groups.len();
-        let two_level = hint.is_some() && ng > 1;
-        let mut gf = Mat::<f32>::zeros(if two_level { ng } else { 0 }, d + 1);
-        let mut grad = vec![0.0f64; if two_level { ng } else { 0 }];
-        let mut gn_max = 0.0f64;
-        if two_level {
-            for (gi, &(s0, e0)) in self.groups.iter().enumerate() {
-                let mut g2 = 0.0f64;
-                for k in 0..d {
-                    let seg = &cf.col_as_slice(k)[s0..e0];
-                    let m32 = (seg.iter().map(|&v| v as f64).sum::<f64>() / seg.len() as f64) as f32;
-                    gf[(gi, k)] = m32;
-                    g2 += m32 as f64 * m32 as f64;
-                }
-                gf[(gi, d)] = g2 as f32;
-                gn_max = gn_max.max(g2);
-                let mut rg = 0.0f64;
-                for pp in s0..e0 {
-                    let dd: f64 = (0..d).map(|k| (cf[(pp, k)] as f64 - gf[(gi, k)] as f64).powi(2)).sum();
-                    rg = rg.max(dd.sqrt() + rad[pp]);
-                }
-                grad[gi] = rg * (1.0 + 1e-10);
-            }
-        }
-        let r = xn.iter().chain(cn.iter()).cloned().fold(gn_max, f64::max).sqrt();
+        let r = xn.iter().chain(cn.iter()).cloned().fold(0.0, f64::max).sqrt();
         // Queries in cluster order, augmented as [-2 q32, 1], with ||q32||^2 in f64 (indexed by
         // the original query number).
         let qorder: Vec<u32> = self.queries.concat();
@@ -436,18 +401,35 @@ impl ClusterIndex {
         for c in &self.queries {
             qoff.push(qoff[qoff.len() - 1] + c.len());
         }
+        // Columns in parallel, as the data; the norms reduced afterwards.
         let mut qf = Mat::<f32>::zeros(m, d + 1);
-        let mut qn = vec![0.0f64; m];
-        for k in 0..d {
-            let c = col(queries, k);
-            for (i, &v) in c.iter().enumerate() {
-                let v = (v - mu[k]) as f32;
-                qn[i] += v as f64 * v as f64;
+        let add = |mut a: Vec<f64>, b: Vec<f64>| {
+            for (x, y) in a.iter_mut().zip(&b) {
+                *x += y;
             }
-            for (o, &qi) in qf.col_as_slice_mut(k).iter_mut().zip(&qorder) {
-                *o = -2.0 * (c[qi as usize] - mu[k]) as f32;
-            }
-        }
+            a
+        };
+        let qn = qf
+            .as_mut()
+            .subcols_mut(0, d)
+            .par_col_iter_mut()
+            .enumerate()
+            .fold(
+                || vec![0.0f64; m],
+                |mut qn, (k, qfk)| {
+                    let c = col(queries, k);
+                    for (acc, &v) in qn.iter_mut().zip(c.iter()) {
+                        let v = (v - mu[k]) as f32;
+                        *acc += v as f64 * v as f64;
+                    }
+                    let qfk = qfk.try_as_col_major_mut().expect("contiguous column").as_slice_mut();
+                    for (o, &qi) in qfk.iter_mut().zip(&qorder) {
+                        *o = -2.0 * (c[qi as usize] - mu[k]) as f32;
+                    }
+                    qn
+                },
+            )
+            .reduce(|| vec![0.0f64; m], add);
         if qn.iter().any(|v| !v.is_finite() || *v > 1e30) {
             return knn::nearest_brute(data, queries);
         }
@@ -462,67 +444,79 @@ impl ClusterIndex {
             .map(|(ci, qs)| {
                 let c = qs.len();
                 let qblk = qf.as_ref().subrows(qoff[ci], c);
-                // ||q - c||^2 >= qn + s32 - margin for any centre c with f32 score s32, and a cluster
-                // (or group) of radius rho can hold the nearest neighbour only if ||q - c|| - rho <= ub,
-                // i.e. (both sides >= 0) qn + s32 - margin <= (ub + rho)^2. `base` = qn - margin.
-                let base_of = |qi: usize| qn[qi] - rounding_window(d, r, qn[qi]) as f64 - 8.0 * U32 * qn[qi];
-                let ub_of = |ub2: f64| ub2.sqrt() * (1.0 + 1e-10);
-                let mut keep = vec![0u8; p];
-                if let (true, Some(h)) = (two_level, hint) {
-                    // Groups first, then the leaves of the groups that survive for some query.
-                    let mut gg = Mat::<f32>::zeros(ng, c);
-                    matmul(gg.as_mut(), Accum::Replace, gf.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
-                    let mut gkeep = vec![0u8; ng];
-                    let bounds: Vec<(f64, f64)> = qs
-                        .iter()
-                        .enumerate()
-                        .map(|(i, &qi)| {
-                            let qi = qi as usize;
-                            let q = &qr[qi * d..(qi + 1) * d];
-                            let b = (base_of(qi), ub_of(sqdist_lanes(q, &xr[h[qi] * d..(h[qi] + 1) * d])));
-                            mark_survivors(b.0, b.1, gg.col_as_slice(i), &grad, &mut gkeep);
-                            b
-                        })
-                        .collect();
-                    // Runs of consecutive surviving groups are contiguous leaf ranges: one GEMM each.
-                    let mut gi = 0;
-                    let mut gl = Mat::<f32>::zeros(0, 0);
-                    while gi < ng {
-                        if gkeep[gi] == 0 {
-                            gi += 1;
-                            continue;
-                        }
-                        let s0 = self.groups[gi].0;
-                        while gi < ng && gkeep[gi] != 0 {
-                            gi += 1;
-                        }
-                        let e0 = self.groups[gi - 1].1;
-                        gl.resize_with(e0 - s0, c, |_, _| 0.0);
-                        matmul(gl.as_mut(), Accum::Replace, cf.as_ref().subrows(s0, e0 - s0), qblk.transpose(), 1.0f32, Par::Seq);
-                        for (i, &(base, ub)) in bounds.iter().enumerate() {
-                            mark_survivors(base, ub, gl.col_as_slice(i), &rad[s0..e0], &mut keep[s0..e0]);
-                        }
+                // Upper bounds u(q) on the nearest distance: the exact distance to the hint, or else
+                // to the best member of the leaf nearest to the query cluster's centre.
+                let qrow = |qi: usize| &qr[qi * d..(qi + 1) * d];
+                let xrow = |j: usize| &xr[j * d..(j + 1) * d];
+                // Query cluster centre (centred like the data) and radius, in f64.
+                let mut cq = vec![0.0f64; d];
+                for &qi in qs {
+                    for (a, &v) in cq.iter_mut().zip(qrow(qi as usize)) {
+                        *a += v;
                     }
-                } else {
-                    // Scores against every centre, then the surviving clusters of each query.
-                    let mut g = Mat::<f32>::zeros(p, c);
-                    matmul(g.as_mut(), Accum::Replace, cf.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
-                    for (i, &qi) in qs.iter().enumerate() {
+                }
+                cq.iter_mut().zip(&mu).for_each(|(a, &m)| *a = *a / c as f64 - m);
+                // ||q - cq|| for every query of the cluster.
+                let rq: Vec<f64> = qs
+                    .iter()
+                    .map(|&qi| {
+                        let s2: f64 = qrow(qi as usize).iter().zip(&cq).zip(&mu).map(|((&v, &a), &m)| (v - m - a) * (v - m - a)).sum();
+                        s2.sqrt() * (1.0 + 1e-10)
+                    })
+                    .collect();
+                // ||cq - c_p|| for every leaf (f64 from the f32 centres: p x d, no GEMM needed).
+                let mut dcp = vec![0.0f64; p];
+                for (k, &a) in cq.iter().enumerate() {
+                    add_sq_diff(a, cf.col_as_slice(k), &mut dcp);
+                }
+                dcp.iter_mut().for_each(|v| *v = v.sqrt() * (1.0 - 1e-10));
+                let ub: Vec<f64> = qs
+                    .iter()
+                    .map(|&qi| {
                         let qi = qi as usize;
-                        let gc = g.col_as_slice(i);
-                        let q = &qr[qi * d..(qi + 1) * d];
                         let ub2 = match hint {
-                            Some(h) => sqdist_lanes(q, &xr[h[qi] * d..(h[qi] + 1) * d]),
+                            Some(h) => sqdist_lanes(qrow(qi), xrow(h[qi])),
                             None => {
-                                let p0 = gc.iter().enumerate().fold((0usize, f32::INFINITY), |b, (pp, &v)| if v < b.1 { (pp, v) } else { b }).0;
-                                order[off[p0]..off[p0 + 1]]
-                                    .iter()
-                                    .map(|&j| sqdist_lanes(q, &xr[j as usize * d..(j as usize + 1) * d]))
-                                    .fold(f64::INFINITY, f64::min)
+                                let p0 = dcp.iter().enumerate().fold((0usize, f64::INFINITY), |b, (pp, &v)| if v < b.1 { (pp, v) } else { b }).0;
+                                order[off[p0]..off[p0 + 1]].iter().map(|&j| sqdist_lanes(qrow(qi), xrow(j as usize))).fold(f64::INFINITY, f64::min)
                             }
                         };
-                        mark_survivors(base_of(qi), ub_of(ub2), gc, &rad, &mut keep);
+                        ub2.sqrt() * (1.0 + 1e-10)
+                    })
+                    .collect();
+                // Leaves that may hold the nearest neighbour of some query of the cluster, by the
+                // triangle inequality through the cluster centre: ||q - c_p|| >= ||cq - c_p|| - ||q - cq||,
+                // so leaf p is out for q when ||cq - c_p|| - r_p > u(q) + ||q - cq||. O(1) per query
+                // and leaf (no dot product): it leaves the scored test below a few dozen leaves.
+                let slack: Vec<f64> = dcp.iter().zip(&rad).map(|(&dc, &rp)| dc - rp).collect();
+                let mut near = vec![0u8; p];
+                for (&u, &rqi) in ub.iter().zip(&rq) {
+                    mark_at_most(u + rqi, &slack, &mut near);
+                }
+                let sel: Vec<usize> = (0..p).filter(|&pp| near[pp] != 0).collect();
+                // The survivors' centres and radii, gathered, then the per-query test:
+                // ||q - c_p||^2 >= qn + s32 - margin (s32 the f32 score of the augmented GEMM), and
+                // leaf p survives for q iff (both sides >= 0) qn + s32 - margin <= (u(q) + r_p)^2.
+                let ns = sel.len();
+                let mut csel = Mat::<f32>::zeros(ns, d + 1);
+                for k in 0..=d {
+                    let (src, dst) = (cf.col_as_slice(k), csel.col_as_slice_mut(k));
+                    for (o, &pp) in dst.iter_mut().zip(&sel) {
+                        *o = src[pp];
                     }
+                }
+                let rsel: Vec<f64> = sel.iter().map(|&pp| rad[pp]).collect();
+                let mut g = Mat::<f32>::zeros(ns, c);
+                matmul(g.as_mut(), Accum::Replace, csel.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
+                let mut ksel = vec![0u8; ns];
+                for (i, &qi) in qs.iter().enumerate() {
+                    let qi = qi as usize;
+                    let base = qn[qi] - rounding_window(d, r, qn[qi]) as f64 - 8.0 * U32 * qn[qi];
+                    mark_survivors(base, ub[i], g.col_as_slice(i), &rsel, &mut ksel);
+                }
+                let mut keep = vec![0u8; p];
+                for (&pp, &kk) in sel.iter().zip(&ksel) {
+                    keep[pp] = kk;
                 }
                 // The union of the surviving clusters, gathered and screened.
                 let cand: Vec<usize> = (0..p).filter(|&pp| keep[pp] != 0).collect();
@@ -632,14 +626,6 @@ mod tests {
         let index = ClusterIndex::build(x.as_ref(), q.as_ref());
         let rot = Mat::from_fn(d, d, |i, j| if i == j { 0.9 } else if (i + 1) % d == j { 0.3 } else { 0.0 });
         let mix = sheet(d, d, 23, 1.0);
-        // The index has groups of leaves (the two-level pruning with hints is exercised below).
-        assert!(index.groups.len() > 1);
-        let mut next = 0;
-        for &(s0, e0) in &index.groups {
-            assert!(s0 == next && e0 > s0, "group ranges partition the leaves");
-            next = e0;
-        }
-        assert_eq!(next, index.data.len());
         let truth = knn::nearest_naive(x.as_ref(), q.as_ref());
         for a in [rot, mix] {
             let xa = &x * &a;

@@ -28,6 +28,7 @@ pub mod p2p;
 pub mod pmf;
 pub mod refine;
 pub mod primitives;
+pub mod tall;
 pub mod transfer;
 
 pub use error::{Context, FmError, Result};

@@ -111,7 +111,7 @@ pub fn sq_dist_matrix(q: MatRef<'_, f64>, x: MatRef<'_, f64>) -> Mat<f64> {
 /// (n1, k1) and `phi2` (n2, k2) (pass exactly the columns wanted) and `mass2` the diagonal of M2.
 pub fn p2p_to_fmap(p2p_21: &[usize], phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, mass2: &[f64]) -> Result<Mat<f64>> {
     let (n1, k1) = phi1.shape();
-    let (n2, k2) = phi2.shape();
+    let n2 = phi2.nrows();
     if p2p_21.len() != n2 || mass2.len() != n2 {
         return Err(FmError::input(format!(
             "point map has {} entries and mass {} values but shape 2 has {n2} vertices",
@@ -130,9 +130,7 @@ pub fn p2p_to_fmap(p2p_21: &[usize], phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64
             *o = m * src[j];
         }
     }
-    let mut c = Mat::zeros(k2, k1);
-    matmul(c.as_mut(), Accum::Replace, phi2.transpose(), pulled.as_ref(), 1.0, faer::get_global_parallelism());
-    Ok(c)
+    Ok(crate::tall::gemm_tn(phi2, pulled.as_ref()))
 }
 
 /// Validate a point map read from a file: length n2, every entry in 0..n1.
