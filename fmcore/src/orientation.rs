@@ -85,38 +85,42 @@ pub fn reduced_orientation_ops(mesh: &Mesh, phi: MatRef<'_, f64>, ws: MatRef<'_,
     // s_{j,t,u} = <bw[u], rot_j(t)>: (W(w_j) g)_v = sum_{t ∋ v} sum_u s_{j,t,u} g(t_u).
     // For each w_j: Zt = (W(w_j) Phi)^T (k x n), built face by face in a reused buffer
     // (vertex-major: column v of Phi^T and of Zt contiguous), then O_j^T = Zt Phi.
+    // The descriptors are independent: in parallel, each with its own buffers and a sequential
+    // product (the same arithmetic on any number of threads).
+    use rayon::prelude::*;
     let phit = phi.transpose().to_owned();
-    let mut zt = Mat::<f64>::zeros(k, n);
-    let mut t_blk = vec![0.0; k];
-    let mut w = vec![0.0; n];
-    let mut out = Vec::with_capacity(r);
-    for j in 0..r {
-        for (i, x) in w.iter_mut().enumerate() {
-            *x = ws[(i, j)];
-        }
-        let grad = face_gradient(mesh, &geo, &w);
-        for v in 0..n {
-            zt.col_as_slice_mut(v).iter_mut().for_each(|x| *x = 0.0);
-        }
-        for (t, &[a, b, c]) in mesh.faces.iter().enumerate() {
-            let rot = cross(geo.normal[t], grad[t]);
-            let bw = &geo.bw[t];
-            let (s0, s1, s2) = (dot(bw[0], rot), dot(bw[1], rot), dot(bw[2], rot));
-            let (pa, pb, pc) = (phit.col_as_slice(a), phit.col_as_slice(b), phit.col_as_slice(c));
-            for (((o, &x), &y), &z) in t_blk.iter_mut().zip(pa).zip(pb).zip(pc) {
-                *o = s0 * x + s1 * y + s2 * z;
-            }
-            for v in [a, b, c] {
-                for (o, &x) in zt.col_as_slice_mut(v).iter_mut().zip(&t_blk) {
-                    *o += x;
+    (0..r)
+        .into_par_iter()
+        .map_init(
+            || (Mat::<f64>::zeros(k, n), vec![0.0; k], vec![0.0; n]),
+            |(zt, t_blk, w), j| {
+                for (i, x) in w.iter_mut().enumerate() {
+                    *x = ws[(i, j)];
                 }
-            }
-        }
-        let mut ot = Mat::<f64>::zeros(k, k);
-        matmul(ot.as_mut(), Accum::Replace, zt.as_ref(), phi, sign, faer::get_global_parallelism());
-        out.push(ot.transpose().to_owned());
-    }
-    out
+                let grad = face_gradient(mesh, &geo, w);
+                for v in 0..n {
+                    zt.col_as_slice_mut(v).iter_mut().for_each(|x| *x = 0.0);
+                }
+                for (t, &[a, b, c]) in mesh.faces.iter().enumerate() {
+                    let rot = cross(geo.normal[t], grad[t]);
+                    let bw = &geo.bw[t];
+                    let (s0, s1, s2) = (dot(bw[0], rot), dot(bw[1], rot), dot(bw[2], rot));
+                    let (pa, pb, pc) = (phit.col_as_slice(a), phit.col_as_slice(b), phit.col_as_slice(c));
+                    for (((o, &x), &y), &z) in t_blk.iter_mut().zip(pa).zip(pb).zip(pc) {
+                        *o = s0 * x + s1 * y + s2 * z;
+                    }
+                    for v in [a, b, c] {
+                        for (o, &x) in zt.col_as_slice_mut(v).iter_mut().zip(t_blk.iter()) {
+                            *o += x;
+                        }
+                    }
+                }
+                let mut ot = Mat::<f64>::zeros(k, k);
+                matmul(ot.as_mut(), Accum::Replace, zt.as_ref(), phi, sign, faer::Par::Seq);
+                ot.transpose().to_owned()
+            },
+        )
+        .collect()
 }
 
 /// The full (n x n) operator of pyFM's `get_orientation_op` applied to g, for tests:
