@@ -223,7 +223,9 @@ pub fn multiplication_ops(phi: MatRef<'_, f64>, mass: &[f64], w: MatRef<'_, f64>
     let (n, k, r) = (phi.nrows(), phi.ncols(), w.ncols());
     let nk = k * (k + 1) / 2;
     let mut q = Mat::<f64>::zeros(nk, r);
-    let block = 1024.max(1);
+    // Rows per chunk: the chunk of products (block x k(k+1)/2) stays in cache (1024 rows: 10 MB at
+    // k = 50, 25 vs 18 ms for both shapes).
+    let block = 256;
     let mut start = 0;
     let mut pbuf = Mat::<f64>::zeros(block.min(n), nk);
     while start < n {
@@ -613,8 +615,7 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
         rank = w1.ncols();
         lap("reduce", &mut timings);
         if wc > 0.0 {
-            dx = multiplication_ops(phi1, s1.mass, w1.as_ref());
-            dy = multiplication_ops(phi2, s2.mass, w2.as_ref());
+            (dx, dy) = rayon::join(|| multiplication_ops(phi1, s1.mass, w1.as_ref()), || multiplication_ops(phi2, s2.mass, w2.as_ref()));
         }
         if wo > 0.0 {
             let (m1, m2) = match (s1.mesh, s2.mesh) {
