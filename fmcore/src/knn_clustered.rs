@@ -341,12 +341,16 @@ impl ClusterIndex {
         let mut xs = Mat::<f32>::zeros(n, d + 1);
         let mut cf = Mat::<f32>::zeros(p, d + 1);
         let zero = || (vec![0.0f64; n], vec![0.0f64; p], vec![0.0f64; n], vec![0.0f64; n]);
+        // Runs of columns, about four per thread: every piece of the fold allocates and reduces
+        // its own accumulators (n-long), which per column would cost as much as the column's work.
+        let per_piece = d.div_ceil(4 * rayon::current_num_threads()).max(1);
         let (xn, cn, r2, _) = xs
             .as_mut()
             .subcols_mut(0, d)
             .par_col_iter_mut()
             .zip(cf.as_mut().subcols_mut(0, d).par_col_iter_mut())
             .enumerate()
+            .with_min_len(per_piece)
             .fold(zero, |(mut xn, mut cn, mut r2, mut xk), (k, (xsk, cfk))| {
                 let c = col(data, k);
                 for (t, &j) in order.iter().enumerate() {
@@ -414,6 +418,7 @@ impl ClusterIndex {
             .subcols_mut(0, d)
             .par_col_iter_mut()
             .enumerate()
+            .with_min_len(per_piece)
             .fold(
                 || vec![0.0f64; m],
                 |mut qn, (k, qfk)| {
