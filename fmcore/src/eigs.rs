@@ -14,7 +14,8 @@
 //!    - full M: T = A^-1 M, self-adjoint in the M inner product <x, y> = x^T M y (all
 //!      orthogonalisation is done in that inner product; no factorisation of M is needed).
 //! 4. Block Krylov-Schur: a B-orthonormal basis V (B = I or M) grown block by block, T V_j is
-//!    orthogonalised against the whole basis by two passes of block classical Gram-Schmidt (GEMM)
+//!    orthogonalised against the last two blocks (local pass), then against the whole basis by
+//!    block classical Gram-Schmidt (GEMM, a second full pass only when the DGKS test asks for it)
 //!    and orthonormalised by an eigen-decomposition of its Gram matrix (rank-revealing: lost
 //!    directions are replaced by random vectors) followed by Cholesky-QR. The coefficients give the
 //!    projected matrix H = V^T B T V, with T V = V H + V_next R E^T. Rayleigh-Ritz on H; a Ritz pair
