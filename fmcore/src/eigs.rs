@@ -712,7 +712,7 @@ fn krylov_schur(
         let a = sel.len();
         let ysel = Mat::from_fn(nact, a, |i, j| y[(i, sel[j])]);
         // V[:, l..l+a] = V[:, l..m] Ysel, by row chunks in parallel (no n x a temporary).
-        for_row_chunks(v.as_mut(), 0, &|_, rows_v| {
+        for_row_chunks(v.as_mut(), &|_, rows_v| {
             let mut tmp = Mat::<f64>::zeros(rows_v.nrows(), a);
             matmul(tmp.as_mut(), Accum::Replace, rows_v.as_ref().subcols(l, nact), ysel.as_ref(), 1.0, Par::Seq);
             rows_v.subcols_mut(l, a).copy_from(&tmp);

@@ -186,3 +186,13 @@ impl Spectrum {
         Ok(Spectrum { evals, evecs: ev, mass, mesh })
     }
 }
+
+/// The two spectra of `make demo` and one of its maps (`out/demo/`), for the ignored timing
+/// tests (run `make demo` first).
+#[cfg(test)]
+pub(crate) fn demo_pair(map: &str) -> (Spectrum, Spectrum, faer::Mat<f64>) {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/");
+    let spec = |name: &str| Spectrum::from_npz(std::fs::read(format!("{root}{name}.S.npz")).unwrap()).unwrap();
+    let c = crate::array_io::read_npy_mat(&std::fs::read(format!("{root}{map}")).unwrap(), map).unwrap();
+    (spec("tr_reg_000"), spec("tr_reg_001"), c)
+}

@@ -110,13 +110,13 @@ pub fn nearest_naive(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
 /// Screening state of one query.
 pub(crate) struct QueryState {
     /// Smallest f32 score seen.
-    pub(crate) best: f32,
+    best: f32,
     /// best + window: scores above this cannot be the argmin.
-    pub(crate) thresh: f32,
+    thresh: f32,
     /// 2 E(q), the rounding window.
-    pub(crate) window: f32,
-    pub(crate) cands: Vec<(f32, u32)>,
-    pub(crate) overflow: bool,
+    window: f32,
+    cands: Vec<(f32, u32)>,
+    overflow: bool,
 }
 
 /// Scores per chunk in [`chunk_mins`]: 8 AVX-512 vectors.
@@ -177,6 +177,22 @@ pub(crate) use widest_simd;
 widest_simd!(chunk_mins, chunk_mins_body, (g: &[f32], out: &mut [f32]));
 
 impl QueryState {
+    /// A query with rounding window `window` (2 E(q)) and no scores seen yet.
+    pub(crate) fn new(window: f32) -> Self {
+        QueryState { best: f32::INFINITY, thresh: f32::INFINITY, window, cands: Vec::with_capacity(8), overflow: false }
+    }
+
+    /// The exact answer after the scans: the f64 argmin over the candidates (`data_row` maps a
+    /// scanned position to its row of `xr`), or over all `n` rows when none were kept or they
+    /// overflowed.
+    pub(crate) fn exact_best(&self, q: &[f64], xr: &[f64], d: usize, n: usize, data_row: impl Fn(u32) -> usize) -> usize {
+        if self.overflow || self.cands.is_empty() {
+            exact_argmin(q, xr, d, 0..n)
+        } else {
+            exact_argmin(q, xr, d, self.cands.iter().map(|c| data_row(c.1)))
+        }
+    }
+
     /// Scan one block of f32 scores (s = ||x||^2 - 2 q.x for the data rows offset..);
     /// `mins` is scratch for the chunk minima.
     #[inline]
@@ -290,13 +306,7 @@ pub fn nearest_brute(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
             let qblk = qf.as_ref().subrows(q0, qb);
             let mut g = Mat::<f32>::zeros(DATA_BLOCK.min(n), qb);
             let mut st: Vec<QueryState> = (0..qb)
-                .map(|i| QueryState {
-                    best: f32::INFINITY,
-                    thresh: f32::INFINITY,
-                    window: window(qn64[q0 + i]),
-                    cands: Vec::with_capacity(8),
-                    overflow: false,
-                })
+                .map(|i| QueryState::new(window(qn64[q0 + i])))
                 .collect();
             let mut mins = vec![0.0f32; DATA_BLOCK.div_ceil(CHUNK)];
             let mut d0 = 0;
@@ -311,14 +321,7 @@ pub fn nearest_brute(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> Vec<usi
             }
             st.iter()
                 .enumerate()
-                .map(|(i, s)| {
-                    let q = &qr[(q0 + i) * d..(q0 + i + 1) * d];
-                    if s.overflow || s.cands.is_empty() {
-                        exact_argmin(q, &xr, d, 0..n)
-                    } else {
-                        exact_argmin(q, &xr, d, s.cands.iter().map(|c| c.1 as usize))
-                    }
-                })
+                .map(|(i, s)| s.exact_best(&qr[(q0 + i) * d..(q0 + i + 1) * d], &xr, d, n, |j| j as usize))
                 .collect()
         })
         .collect();

@@ -27,7 +27,7 @@
 //!   3. the union of the surviving clusters is screened by f32 GEMM and the candidates compared
 //!      with the exact f64 distance, as in the brute engine.
 
-use crate::knn::{self, col, col_means, exact_argmin, rounding_window, row_major, QueryState, CHUNK, U32};
+use crate::knn::{self, col, col_means, rounding_window, row_major, QueryState, CHUNK, U32};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 use rayon::prelude::*;
@@ -67,6 +67,16 @@ fn sqdist_lanes(a: &[f64], b: &[f64]) -> f64 {
         s += (x - y) * (x - y);
     }
     s
+}
+
+/// Start of each cluster in the concatenated member list, and the total at the end.
+fn offsets(clusters: &[Vec<u32>]) -> Vec<usize> {
+    let mut off = Vec::with_capacity(clusters.len() + 1);
+    off.push(0usize);
+    for c in clusters {
+        off.push(off[off.len() - 1] + c.len());
+    }
+    off
 }
 
 /// keep[p] |= (cluster p may hold the nearest neighbour): base + s32_p <= (ub + r_p)^2 (see
@@ -280,8 +290,6 @@ pub struct ClusterIndex {
 }
 
 impl ClusterIndex {
-    /// Cluster `data` (n, d) and `queries` (m, d') (the dimensions may differ: each set is
-    /// clustered on its own).
     /// Whether an index pays for a search loop over `n` data and `m` query points in `d`
     /// dimensions (below these sizes the brute engine is as fast).
     pub fn pays_off(n: usize, m: usize, d: usize) -> bool {
@@ -294,6 +302,8 @@ impl ClusterIndex {
         Self::pays_off(phi1.nrows(), phi2.nrows(), phi1.ncols()).then(|| Self::build(phi1, phi2))
     }
 
+    /// Cluster `data` (n, d) and `queries` (m, d') (the dimensions may differ: each set is
+    /// clustered on its own).
     pub fn build(data: MatRef<'_, f64>, queries: MatRef<'_, f64>) -> ClusterIndex {
         let x32 = centred_f32(data, &col_means(data));
         let q32 = centred_f32(queries, &col_means(queries));
@@ -314,7 +324,7 @@ impl ClusterIndex {
 
     /// [`ClusterIndex::nearest`] with a guess of the answer (`hint[i]` a data row near query i,
     /// such as the previous iteration's match): its exact distance then gives the upper bound
-    /// u(q) instead of a scan of the nearest centre's cluster. Any guess gives the exact answer;
+    /// u(q) instead of a scan of the cluster nearest to the query cluster's centre. Any guess gives the exact answer;
     /// a good one only makes it faster. A hint of the wrong length or out of range is ignored.
     pub fn nearest_hinted(&self, data: MatRef<'_, f64>, queries: MatRef<'_, f64>, hint: Option<&[usize]>) -> Vec<usize> {
         let (n, d) = data.shape();
@@ -328,11 +338,7 @@ impl ClusterIndex {
         let dcl = &self.data;
         let p = dcl.len();
         let order: Vec<u32> = dcl.concat();
-        let mut off = Vec::with_capacity(p + 1);
-        off.push(0usize);
-        for c in dcl {
-            off.push(off[off.len() - 1] + c.len());
-        }
+        let off = offsets(dcl);
         // Data in cluster order, augmented for the scores: xs = [x32, ||x32||^2]; centres and
         // the f64 squared distances of each member to its (f32) centre.
         // Columns in parallel; the sums over columns (xn, cn, r2) are reduced afterwards (their
@@ -341,6 +347,12 @@ impl ClusterIndex {
         let mut xs = Mat::<f32>::zeros(n, d + 1);
         let mut cf = Mat::<f32>::zeros(p, d + 1);
         let zero = || (vec![0.0f64; n], vec![0.0f64; p], vec![0.0f64; n], vec![0.0f64; n]);
+        let add = |mut a: Vec<f64>, b: Vec<f64>| {
+            for (x, y) in a.iter_mut().zip(&b) {
+                *x += y;
+            }
+            a
+        };
         // Runs of columns, about four per thread: every piece of the fold allocates and reduces
         // its own accumulators (n-long), which per column would cost as much as the column's work.
         let per_piece = d.div_ceil(4 * rayon::current_num_threads()).max(1);
@@ -374,18 +386,7 @@ impl ClusterIndex {
                 }
                 (xn, cn, r2, xk)
             })
-            .reduce(zero, |mut a, b| {
-                for (x, y) in a.0.iter_mut().zip(&b.0) {
-                    *x += y;
-                }
-                for (x, y) in a.1.iter_mut().zip(&b.1) {
-                    *x += y;
-                }
-                for (x, y) in a.2.iter_mut().zip(&b.2) {
-                    *x += y;
-                }
-                a
-            });
+            .reduce(zero, |a, b| (add(a.0, b.0), add(a.1, b.1), add(a.2, b.2), a.3));
         if xn.iter().any(|v| !v.is_finite() || *v > 1e30) {
             return knn::nearest_brute(data, queries);
         }
@@ -400,19 +401,9 @@ impl ClusterIndex {
         // Queries in cluster order, augmented as [-2 q32, 1], with ||q32||^2 in f64 (indexed by
         // the original query number).
         let qorder: Vec<u32> = self.queries.concat();
-        let mut qoff = Vec::with_capacity(self.queries.len() + 1);
-        qoff.push(0usize);
-        for c in &self.queries {
-            qoff.push(qoff[qoff.len() - 1] + c.len());
-        }
+        let qoff = offsets(&self.queries);
         // Columns in parallel, as the data; the norms reduced afterwards.
         let mut qf = Mat::<f32>::zeros(m, d + 1);
-        let add = |mut a: Vec<f64>, b: Vec<f64>| {
-            for (x, y) in a.iter_mut().zip(&b) {
-                *x += y;
-            }
-            a
-        };
         let qn = qf
             .as_mut()
             .subcols_mut(0, d)
@@ -519,12 +510,8 @@ impl ClusterIndex {
                     let base = qn[qi] - rounding_window(d, r, qn[qi]) as f64 - 8.0 * U32 * qn[qi];
                     mark_survivors(base, ub[i], g.col_as_slice(i), &rsel, &mut ksel);
                 }
-                let mut keep = vec![0u8; p];
-                for (&pp, &kk) in sel.iter().zip(&ksel) {
-                    keep[pp] = kk;
-                }
-                // The union of the surviving clusters, gathered and screened.
-                let cand: Vec<usize> = (0..p).filter(|&pp| keep[pp] != 0).collect();
+                // The union of the surviving clusters (ascending, as `sel`), gathered and screened.
+                let cand: Vec<usize> = sel.iter().zip(&ksel).filter(|(_, &kk)| kk != 0).map(|(&pp, _)| pp).collect();
                 let nc: usize = cand.iter().map(|&pp| off[pp + 1] - off[pp]).sum();
                 let mut xb = Mat::<f32>::zeros(nc, d + 1);
                 for k in 0..=d {
@@ -543,21 +530,9 @@ impl ClusterIndex {
                 qs.iter()
                     .enumerate()
                     .map(|(i, &qi)| {
-                        let mut st = QueryState {
-                            best: f32::INFINITY,
-                            thresh: f32::INFINITY,
-                            window: rounding_window(d, r, qn[qi as usize]),
-                            cands: Vec::with_capacity(8),
-                            overflow: false,
-                        };
+                        let mut st = QueryState::new(rounding_window(d, r, qn[qi as usize]));
                         st.scan(sc.col_as_slice(i), 0, &mut mins);
-                        let q = &qr[qi as usize * d..(qi as usize + 1) * d];
-                        let best = if st.overflow || st.cands.is_empty() {
-                            exact_argmin(q, &xr, d, 0..n)
-                        } else {
-                            exact_argmin(q, &xr, d, st.cands.iter().map(|c| idx[c.1 as usize] as usize))
-                        };
-                        (qi, best)
+                        (qi, st.exact_best(qrow(qi as usize), &xr, d, n, |t| idx[t as usize] as usize))
                     })
                     .collect()
             })
@@ -666,7 +641,6 @@ mod tests {
 #[cfg(test)]
 mod bench {
     use super::*;
-    use crate::formats::Spectrum;
 
     /// Timings on the demo pair (run `make demo` first):
     /// `cargo test --release -p fmcore --lib knn_clustered::bench -- --ignored --nocapture`.
@@ -674,10 +648,7 @@ mod bench {
     #[test]
     #[ignore]
     fn profile_demo() {
-        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/");
-        let s1 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_000.S.npz")).unwrap()).unwrap();
-        let s2 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_001.S.npz")).unwrap()).unwrap();
-        let c = crate::array_io::read_npy_f64(&std::fs::read(format!("{root}C12.npy")).unwrap()).unwrap().to_mat("C").unwrap();
+        let (s1, s2, c) = crate::formats::demo_pair("C12.npy");
         let index = ClusterIndex::build(s1.basis(100).unwrap(), s2.basis(100).unwrap());
         let (x, q) = crate::p2p::embeddings(c.as_ref(), s1.basis(100).unwrap(), s2.basis(100).unwrap(), false).unwrap();
         let t = std::time::Instant::now();
@@ -690,10 +661,7 @@ mod bench {
     #[test]
     #[ignore]
     fn timing_demo() {
-        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/");
-        let s1 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_000.S.npz")).unwrap()).unwrap();
-        let s2 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_001.S.npz")).unwrap()).unwrap();
-        let c = crate::array_io::read_npy_f64(&std::fs::read(format!("{root}C12.npy")).unwrap()).unwrap().to_mat("C").unwrap();
+        let (s1, s2, c) = crate::formats::demo_pair("C12.npy");
         let t = std::time::Instant::now();
         let index = ClusterIndex::build(s1.basis(100).unwrap(), s2.basis(100).unwrap());
         println!("index from the bases: {} data / {} query clusters in {:.4} s", index.data.len(), index.queries.len(), t.elapsed().as_secs_f64());

@@ -28,8 +28,14 @@ use faer::{Accum, Mat, MatRef};
 /// (n2, k)). `phi1` and `phi2` may hold more columns than `C12` uses.
 pub fn embeddings(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<(Mat<f64>, Mat<f64>)> {
     let t = transported(c12, phi1, phi2, adjoint)?;
+    let (x, q) = sides(&t, c12, phi1, phi2, adjoint);
+    Ok((x.to_owned(), q.to_owned()))
+}
+
+/// (data, queries) from the transported side `t` and a slice of the other basis.
+fn sides<'a>(t: &'a Mat<f64>, c12: MatRef<'_, f64>, phi1: MatRef<'a, f64>, phi2: MatRef<'a, f64>, adjoint: bool) -> (MatRef<'a, f64>, MatRef<'a, f64>) {
     let (k2, k1) = c12.shape();
-    Ok(if adjoint { (phi1.subcols(0, k1).to_owned(), t) } else { (t, phi2.subcols(0, k2).to_owned()) })
+    if adjoint { (phi1.subcols(0, k1), t.as_ref()) } else { (t.as_ref(), phi2.subcols(0, k2)) }
 }
 
 /// The transported side of [`embeddings`]: `Phi2 C12` (n2, k1) for the adjoint variant, else
@@ -76,8 +82,7 @@ pub fn fmap_to_p2p_indexed(
         return Err(FmError::input("a spectrum has no vertices"));
     }
     let t = transported(c12, phi1, phi2, adjoint)?;
-    let (k2, k1) = c12.shape();
-    let (x, q) = if adjoint { (phi1.subcols(0, k1), t.as_ref()) } else { (t.as_ref(), phi2.subcols(0, k2)) };
+    let (x, q) = sides(&t, c12, phi1, phi2, adjoint);
     Ok(match index {
         // (3-D embeddings go to kiddo's kd-tree, faster there than any GEMM engine.)
         Some(ix) if x.ncols() != 3 => ix.nearest_hinted(x, q, hint),

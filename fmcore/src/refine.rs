@@ -214,17 +214,13 @@ mod tests {
 #[cfg(test)]
 mod bench {
     use super::*;
-    use crate::formats::Spectrum;
 
     /// Per-iteration times of ZoomOut 20 -> 100 on the demo pair (run `make demo` first):
     /// `cargo test --release -p fmcore --lib refine::bench -- --ignored --nocapture`.
     #[test]
     #[ignore]
     fn zoomout_iteration_times() {
-        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../out/demo/");
-        let s1 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_000.S.npz")).unwrap()).unwrap();
-        let s2 = Spectrum::from_npz(std::fs::read(format!("{root}tr_reg_001.S.npz")).unwrap()).unwrap();
-        let c = crate::array_io::read_npy_f64(&std::fs::read(format!("{root}C12_50.npy")).unwrap()).unwrap().to_mat("C").unwrap();
+        let (s1, s2, c) = crate::formats::demo_pair("C12_50.npy");
         let c20 = c.as_ref().submatrix(0, 0, 20, 20).to_owned();
         let t0 = std::time::Instant::now();
         let mut last = 0.0;

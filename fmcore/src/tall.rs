@@ -7,9 +7,7 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
-/// Rows per chunk of the row-split dense products. The split depends on n only, never on the
-/// number of threads, so every sum is formed in the same order and the results are the same on
-/// any number of threads.
+/// Rows per chunk of the row-split products (module docs).
 pub const ROW_CHUNK: usize = 2048;
 
 /// X^T Y (a x b) for tall X (n x a), Y (n x b): partial products over row chunks, computed in
@@ -37,26 +35,28 @@ pub fn gemm_tn(x: MatRef<'_, f64>, y: MatRef<'_, f64>) -> Mat<f64> {
     sum
 }
 
-/// Run `f(row0, rows of x)` over row chunks of x in parallel (at most ROW_CHUNK rows each).
-pub fn for_row_chunks(x: MatMut<'_, f64>, row0: usize, f: &(dyn Fn(usize, MatMut<'_, f64>) + Sync)) {
-    let n = x.nrows();
-    if n <= ROW_CHUNK {
-        f(row0, x);
-        return;
+/// Run `f(first row, rows of x)` over row chunks of x in parallel (at most ROW_CHUNK rows each).
+pub fn for_row_chunks(x: MatMut<'_, f64>, f: &(dyn Fn(usize, MatMut<'_, f64>) + Sync)) {
+    fn split(x: MatMut<'_, f64>, row0: usize, f: &(dyn Fn(usize, MatMut<'_, f64>) + Sync)) {
+        let n = x.nrows();
+        if n <= ROW_CHUNK {
+            f(row0, x);
+            return;
+        }
+        let mid = n / 2;
+        let (top, bottom) = x.split_at_row_mut(mid);
+        rayon::join(|| split(top, row0, f), || split(bottom, row0 + mid, f));
     }
-    let mid = n / 2;
-    let (top, bottom) = x.split_at_row_mut(mid);
-    rayon::join(|| for_row_chunks(top, row0, f), || for_row_chunks(bottom, row0 + mid, f));
+    split(x, 0, f)
 }
 
 /// Out (accum)= alpha X C for tall X (n x m) and small C (m x b), over row chunks in parallel.
 pub fn gemm_rows(out: MatMut<'_, f64>, accum: Accum, x: MatRef<'_, f64>, c: MatRef<'_, f64>, alpha: f64) {
-    for_row_chunks(out, 0, &|r0, part| {
+    for_row_chunks(out, &|r0, part| {
         let rows = part.nrows();
         matmul(part, accum, x.subrows(r0, rows), c, alpha, Par::Seq);
     });
 }
-
 
 #[cfg(test)]
 mod tests {
@@ -84,7 +84,7 @@ mod tests {
     #[test]
     fn row_chunks_cover_every_row_once() {
         let mut x = Mat::<f64>::zeros(5000, 2);
-        for_row_chunks(x.as_mut(), 0, &|r0, mut part| {
+        for_row_chunks(x.as_mut(), &|r0, mut part| {
             assert!(part.nrows() <= ROW_CHUNK);
             for i in 0..part.nrows() {
                 part[(i, 0)] += 1.0;
