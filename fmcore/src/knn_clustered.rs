@@ -13,7 +13,11 @@
 //!   index built from one embedding serves any other embedding of the same points (ZoomOut and ICP
 //!   build it once from the eigenbases and reuse it at every iteration, whatever C12 is: distances
 //!   in `Phi1 C12^T` follow those in `Phi1` when C12 is near-orthogonal; when it is not, the
-//!   pruning is weaker but the result still exact).
+//!   pruning is weaker but the result still exact). Such an index also holds the query basis
+//!   prepared once (f32 in cluster order, augmented; f64 rows), and
+//!   [`ClusterIndex::nearest_to_basis`] searches row-major data (as `Phi1 C12^T` comes out of its
+//!   GEMM) against its leading columns: per iteration only the data side is prepared, one
+//!   cluster per task, without reductions across threads.
 //! - [`ClusterIndex::nearest`]: data cluster p gets its mean c_p (rounded to f32) and radius
 //!   r_p = max ||x - c_p|| over its members (f64). Each query q has an upper bound u(q) on its
 //!   nearest distance: the exact distance to a hint (the previous iteration's match), or else to
@@ -282,11 +286,65 @@ pub fn clusters(pts: MatRef<'_, f32>, leaf: usize) -> Vec<Vec<u32>> {
     cl
 }
 
-/// Clusters of the data and of the query points (module docs).
+/// Clusters of the data and of the query points (module docs), and, for an index built by
+/// [`ClusterIndex::for_refinement`], the query basis prepared once for every search.
 #[derive(Debug, Clone)]
 pub struct ClusterIndex {
     data: Vec<Vec<u32>>,
     queries: Vec<Vec<u32>>,
+    basis: Option<PreparedQueries>,
+}
+
+/// The query side of a search, independent of the data: searches against the first d <= k
+/// columns of the same queries (ZoomOut's growing bases, ICP's fixed one) share it.
+#[derive(Debug, Clone)]
+struct PreparedQueries {
+    /// Columns held.
+    k: usize,
+    /// Column means; both sides are centred on them (distances do not change, the f32 norms and
+    /// so the rounding windows stay small).
+    mu: Vec<f64>,
+    /// (m, k + 1) in query-cluster order, augmented for the scores: [1, -2 (q - mu) as f32].
+    qf: Mat<f32>,
+    /// The original queries, row-major (m, k), in their own order (for the exact comparisons).
+    qr: Vec<f64>,
+}
+
+impl PreparedQueries {
+    /// None when a coordinate is not finite or too large for f32 scores.
+    fn new(queries: MatRef<'_, f64>, qclusters: &[Vec<u32>]) -> Option<PreparedQueries> {
+        let (m, k) = queries.shape();
+        let mu = col_means(queries);
+        let qorder: Vec<u32> = qclusters.concat();
+        let mut qf = Mat::<f32>::zeros(m, k + 1);
+        qf.col_as_slice_mut(0).fill(1.0);
+        qf.as_mut().subcols_mut(1, k).par_col_iter_mut().enumerate().for_each(|(kk, qfk)| {
+            let c = col(queries, kk);
+            let qfk = qfk.try_as_col_major_mut().expect("contiguous column").as_slice_mut();
+            for (o, &qi) in qfk.iter_mut().zip(&qorder) {
+                *o = -2.0 * (c[qi as usize] - mu[kk]) as f32;
+            }
+        });
+        let qr = row_major(queries);
+        qr.iter().all(|v| v.is_finite() && v.abs() < 1e15).then_some(PreparedQueries { k, mu, qf, qr })
+    }
+
+    fn nrows(&self) -> usize {
+        self.qf.nrows()
+    }
+
+    /// Query i's first d coordinates.
+    fn row(&self, i: usize, d: usize) -> &[f64] {
+        &self.qr[i * self.k..i * self.k + d]
+    }
+}
+
+/// Per data cluster: its centre (mean of the centred members, rounded to f32), the radius
+/// max ||x - c|| (f64, rounded up) and the largest member norm ||x32||^2.
+struct ClusterStats {
+    centre: Vec<f32>,
+    radius: f64,
+    max_norm2: f64,
 }
 
 impl ClusterIndex {
@@ -297,9 +355,14 @@ impl ClusterIndex {
     }
 
     /// The index a refinement loop (ICP, ZoomOut) over these bases should reuse at every
-    /// iteration, or None when the shapes are small enough for the brute engine.
+    /// iteration, or None when the shapes are small enough for the brute engine. It also holds
+    /// `phi2` prepared as the query side of [`ClusterIndex::nearest_to_basis`].
     pub fn for_refinement(phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>) -> Option<ClusterIndex> {
-        Self::pays_off(phi1.nrows(), phi2.nrows(), phi1.ncols()).then(|| Self::build(phi1, phi2))
+        Self::pays_off(phi1.nrows(), phi2.nrows(), phi1.ncols()).then(|| {
+            let mut ix = Self::build(phi1, phi2);
+            ix.basis = PreparedQueries::new(phi2, &ix.queries);
+            ix
+        })
     }
 
     /// Cluster `data` (n, d) and `queries` (m, d') (the dimensions may differ: each set is
@@ -308,7 +371,7 @@ impl ClusterIndex {
         let x32 = centred_f32(data, &col_means(data));
         let q32 = centred_f32(queries, &col_means(queries));
         let (data, queries) = rayon::join(|| clusters(x32.as_ref(), LEAF), || clusters(q32.as_ref(), QUERY_LEAF));
-        ClusterIndex { data, queries }
+        ClusterIndex { data, queries, basis: None }
     }
 
     fn fits(&self, n: usize, m: usize) -> bool {
@@ -330,108 +393,105 @@ impl ClusterIndex {
         let (n, d) = data.shape();
         let m = queries.nrows();
         assert_eq!(queries.ncols(), d, "ClusterIndex::nearest: dimension mismatch");
-        let hint = hint.filter(|h| h.len() == m && h.iter().all(|&j| j < n));
         if !self.fits(n, m) || d == 0 || n < 2 {
             return knn::nearest_brute(data, queries);
         }
-        let mu = col_means(data);
+        match PreparedQueries::new(queries, &self.queries) {
+            Some(qp) => self.search(&row_major(data), d, &qp, hint),
+            None => knn::nearest_brute(data, queries),
+        }
+    }
+
+    /// Whether [`ClusterIndex::nearest_to_basis`] can search in dimension `d`.
+    pub fn holds_basis(&self, d: usize) -> bool {
+        self.basis.as_ref().is_some_and(|b| d >= 1 && d <= b.k)
+    }
+
+    /// [`ClusterIndex::nearest_hinted`] of the data rows `xr` ((n, d) row-major) against the first
+    /// d columns of the query basis of [`ClusterIndex::for_refinement`], whose preparation is
+    /// reused. Needs [`ClusterIndex::holds_basis`]`(d)` and n the data row count of the index.
+    pub fn nearest_to_basis(&self, xr: &[f64], d: usize, hint: Option<&[usize]>) -> Vec<usize> {
+        let qp = self.basis.as_ref().filter(|b| d >= 1 && d <= b.k).expect("nearest_to_basis: no prepared basis of that dimension");
+        assert_eq!(xr.len() % d, 0, "nearest_to_basis: ragged data");
+        self.search(xr, d, qp, hint)
+    }
+
+    /// The search of the module docs: data rows `xr` ((n, d) row-major) against the first d
+    /// columns of `qp`.
+    fn search(&self, xr: &[f64], d: usize, qp: &PreparedQueries, hint: Option<&[usize]>) -> Vec<usize> {
+        let n = xr.len() / d;
+        let m = qp.nrows();
+        let brute = || knn::nearest_brute(MatRef::from_row_major_slice(xr, n, d), MatRef::from_row_major_slice_with_stride(&qp.qr, m, d, qp.k));
+        if !self.fits(n, m) || n < 2 {
+            return brute();
+        }
+        let hint = hint.filter(|h| h.len() == m && h.iter().all(|&j| j < n));
+        let mu = &qp.mu[..d];
         let dcl = &self.data;
         let p = dcl.len();
         let order: Vec<u32> = dcl.concat();
         let off = offsets(dcl);
-        // Data in cluster order, augmented for the scores: xs = [x32, ||x32||^2]; centres and
-        // the f64 squared distances of each member to its (f32) centre.
-        // Columns in parallel; the sums over columns (xn, cn, r2) are reduced afterwards (their
-        // rounding may depend on the split, which moves bounds by ~1e-16 relative, far inside
-        // the margins, and never the result).
-        let mut xs = Mat::<f32>::zeros(n, d + 1);
-        let mut cf = Mat::<f32>::zeros(p, d + 1);
-        let zero = || (vec![0.0f64; n], vec![0.0f64; p], vec![0.0f64; n], vec![0.0f64; n]);
-        let add = |mut a: Vec<f64>, b: Vec<f64>| {
-            for (x, y) in a.iter_mut().zip(&b) {
-                *x += y;
-            }
-            a
-        };
-        // Runs of columns, about four per thread: every piece of the fold allocates and reduces
-        // its own accumulators (n-long), which per column would cost as much as the column's work.
-        let per_piece = d.div_ceil(4 * rayon::current_num_threads()).max(1);
-        let (xn, cn, r2, _) = xs
-            .as_mut()
-            .subcols_mut(0, d)
-            .par_col_iter_mut()
-            .zip(cf.as_mut().subcols_mut(0, d).par_col_iter_mut())
-            .enumerate()
-            .with_min_len(per_piece)
-            .fold(zero, |(mut xn, mut cn, mut r2, mut xk), (k, (xsk, cfk))| {
-                let c = col(data, k);
-                for (t, &j) in order.iter().enumerate() {
-                    xk[t] = c[j as usize] - mu[k];
-                }
-                let xsk = xsk.try_as_col_major_mut().expect("contiguous column").as_slice_mut();
-                for t in 0..n {
-                    let v = xk[t] as f32;
-                    xsk[t] = v;
-                    xn[t] += v as f64 * v as f64;
-                }
-                let cfk = cfk.try_as_col_major_mut().expect("contiguous column").as_slice_mut();
-                for cc in 0..p {
-                    let seg = &xk[off[cc]..off[cc + 1]];
-                    let c32 = (seg.iter().sum::<f64>() / seg.len() as f64) as f32;
-                    cfk[cc] = c32;
-                    cn[cc] += c32 as f64 * c32 as f64;
-                    for (r, &v) in r2[off[cc]..off[cc + 1]].iter_mut().zip(seg) {
-                        *r += (v - c32 as f64) * (v - c32 as f64);
+        let dd = d + 1;
+        // Data in cluster order, row-major and augmented for the scores: xs row t =
+        // [||x32||^2, x32] for x = data row order[t] minus mu. Each cluster's rows are contiguous,
+        // so clusters are prepared in parallel, each on its own (no reductions across threads).
+        let mut xs = vec![0.0f32; n * dd];
+        let mut pieces: Vec<&mut [f32]> = Vec::with_capacity(p);
+        let mut rest = xs.as_mut_slice();
+        for c in dcl {
+            let (a, b) = rest.split_at_mut(c.len() * dd);
+            pieces.push(a);
+            rest = b;
+        }
+        let stats: Vec<ClusterStats> = pieces
+            .into_par_iter()
+            .zip(dcl.par_iter())
+            .map(|(buf, members)| {
+                let mut sum = vec![0.0f64; d];
+                let mut max_norm2 = 0.0f64;
+                for (row, &j) in buf.chunks_exact_mut(dd).zip(members) {
+                    let x = &xr[j as usize * d..(j as usize + 1) * d];
+                    let mut s = 0.0f64;
+                    for k in 0..d {
+                        let v = x[k] - mu[k];
+                        sum[k] += v;
+                        let v32 = v as f32;
+                        row[k + 1] = v32;
+                        s += v32 as f64 * v32 as f64;
                     }
+                    row[0] = s as f32;
+                    max_norm2 = if s.is_finite() { max_norm2.max(s) } else { f64::INFINITY };
                 }
-                (xn, cn, r2, xk)
+                let len = members.len() as f64;
+                let centre: Vec<f32> = sum.iter().map(|&s| (s / len) as f32).collect();
+                let r2 = members
+                    .iter()
+                    .map(|&j| {
+                        let x = &xr[j as usize * d..(j as usize + 1) * d];
+                        (0..d).map(|k| (x[k] - mu[k] - centre[k] as f64).powi(2)).sum::<f64>()
+                    })
+                    .fold(0.0, f64::max);
+                ClusterStats { centre, radius: r2.sqrt() * (1.0 + 1e-10), max_norm2 }
             })
-            .reduce(zero, |a, b| (add(a.0, b.0), add(a.1, b.1), add(a.2, b.2), a.3));
-        if xn.iter().any(|v| !v.is_finite() || *v > 1e30) {
-            return knn::nearest_brute(data, queries);
+            .collect();
+        if stats.iter().any(|s| !(s.max_norm2 <= 1e30)) {
+            return brute();
         }
-        for (t, &v) in xn.iter().enumerate() {
-            xs[(t, d)] = v as f32;
+        // Centres (p, d + 1), column-major, augmented as the data: [||c32||^2, c32].
+        let mut cf = Mat::<f32>::zeros(p, dd);
+        let mut cmax = 0.0f64;
+        for (cc, s) in stats.iter().enumerate() {
+            let cn: f64 = s.centre.iter().map(|&v| v as f64 * v as f64).sum();
+            cf[(cc, 0)] = cn as f32;
+            cmax = cmax.max(cn);
+            for (k, &v) in s.centre.iter().enumerate() {
+                cf[(cc, k + 1)] = v;
+            }
         }
-        let rad: Vec<f64> = (0..p).map(|cc| r2[off[cc]..off[cc + 1]].iter().cloned().fold(0.0, f64::max).sqrt() * (1.0 + 1e-10)).collect();
-        for cc in 0..p {
-            cf[(cc, d)] = cn[cc] as f32;
-        }
-        let r = xn.iter().chain(cn.iter()).cloned().fold(0.0, f64::max).sqrt();
-        // Queries in cluster order, augmented as [-2 q32, 1], with ||q32||^2 in f64 (indexed by
-        // the original query number).
-        let qorder: Vec<u32> = self.queries.concat();
+        let rad: Vec<f64> = stats.iter().map(|s| s.radius).collect();
+        let r = stats.iter().map(|s| s.max_norm2).fold(cmax, f64::max).sqrt();
+        let xrow = |j: usize| &xr[j * d..(j + 1) * d];
         let qoff = offsets(&self.queries);
-        // Columns in parallel, as the data; the norms reduced afterwards.
-        let mut qf = Mat::<f32>::zeros(m, d + 1);
-        let qn = qf
-            .as_mut()
-            .subcols_mut(0, d)
-            .par_col_iter_mut()
-            .enumerate()
-            .with_min_len(per_piece)
-            .fold(
-                || vec![0.0f64; m],
-                |mut qn, (k, qfk)| {
-                    let c = col(queries, k);
-                    for (acc, &v) in qn.iter_mut().zip(c.iter()) {
-                        let v = (v - mu[k]) as f32;
-                        *acc += v as f64 * v as f64;
-                    }
-                    let qfk = qfk.try_as_col_major_mut().expect("contiguous column").as_slice_mut();
-                    for (o, &qi) in qfk.iter_mut().zip(&qorder) {
-                        *o = -2.0 * (c[qi as usize] - mu[k]) as f32;
-                    }
-                    qn
-                },
-            )
-            .reduce(|| vec![0.0f64; m], add);
-        if qn.iter().any(|v| !v.is_finite() || *v > 1e30) {
-            return knn::nearest_brute(data, queries);
-        }
-        qf.col_as_slice_mut(d).fill(1.0);
-        // Exact comparisons on the original values, as the brute engine.
-        let (xr, qr) = rayon::join(|| row_major(data), || row_major(queries));
 
         let parts: Vec<Vec<(u32, usize)>> = self
             .queries
@@ -439,33 +499,36 @@ impl ClusterIndex {
             .enumerate()
             .map(|(ci, qs)| {
                 let c = qs.len();
-                let qblk = qf.as_ref().subrows(qoff[ci], c);
-                // Upper bounds u(q) on the nearest distance: the exact distance to the hint, or else
-                // to the best member of the leaf nearest to the query cluster's centre.
-                let qrow = |qi: usize| &qr[qi * d..(qi + 1) * d];
-                let xrow = |j: usize| &xr[j * d..(j + 1) * d];
-                // Query cluster centre (centred like the data) and radius, in f64.
+                let qblk = qp.qf.as_ref().subrows(qoff[ci], c).subcols(0, dd);
+                let qrow = |qi: usize| qp.row(qi, d);
+                // ||q32||^2 (f64 sums of the f32-rounded centred coordinates, as the data's).
+                let qn: Vec<f64> = qs
+                    .iter()
+                    .map(|&qi| qrow(qi as usize).iter().zip(mu).map(|(&v, &a)| ((v - a) as f32 as f64).powi(2)).sum())
+                    .collect();
+                // Query cluster centre (centred like the data) and ||q - cq|| for each query, in f64.
                 let mut cq = vec![0.0f64; d];
                 for &qi in qs {
                     for (a, &v) in cq.iter_mut().zip(qrow(qi as usize)) {
                         *a += v;
                     }
                 }
-                cq.iter_mut().zip(&mu).for_each(|(a, &m)| *a = *a / c as f64 - m);
-                // ||q - cq|| for every query of the cluster.
+                cq.iter_mut().zip(mu).for_each(|(a, &m)| *a = *a / c as f64 - m);
                 let rq: Vec<f64> = qs
                     .iter()
                     .map(|&qi| {
-                        let s2: f64 = qrow(qi as usize).iter().zip(&cq).zip(&mu).map(|((&v, &a), &m)| (v - m - a) * (v - m - a)).sum();
+                        let s2: f64 = qrow(qi as usize).iter().zip(&cq).zip(mu).map(|((&v, &a), &m)| (v - m - a) * (v - m - a)).sum();
                         s2.sqrt() * (1.0 + 1e-10)
                     })
                     .collect();
                 // ||cq - c_p|| for every leaf (f64 from the f32 centres: p x d, no GEMM needed).
                 let mut dcp = vec![0.0f64; p];
                 for (k, &a) in cq.iter().enumerate() {
-                    add_sq_diff(a, cf.col_as_slice(k), &mut dcp);
+                    add_sq_diff(a, cf.col_as_slice(k + 1), &mut dcp);
                 }
                 dcp.iter_mut().for_each(|v| *v = v.sqrt() * (1.0 - 1e-10));
+                // Upper bounds u(q) on the nearest distance: the exact distance to the hint, or else
+                // to the best member of the leaf nearest to the query cluster's centre.
                 let ub: Vec<f64> = qs
                     .iter()
                     .map(|&qi| {
@@ -494,8 +557,8 @@ impl ClusterIndex {
                 // ||q - c_p||^2 >= qn + s32 - margin (s32 the f32 score of the augmented GEMM), and
                 // leaf p survives for q iff (both sides >= 0) qn + s32 - margin <= (u(q) + r_p)^2.
                 let ns = sel.len();
-                let mut csel = Mat::<f32>::zeros(ns, d + 1);
-                for k in 0..=d {
+                let mut csel = Mat::<f32>::zeros(ns, dd);
+                for k in 0..dd {
                     let (src, dst) = (cf.col_as_slice(k), csel.col_as_slice_mut(k));
                     for (o, &pp) in dst.iter_mut().zip(&sel) {
                         *o = src[pp];
@@ -505,34 +568,28 @@ impl ClusterIndex {
                 let mut g = Mat::<f32>::zeros(ns, c);
                 matmul(g.as_mut(), Accum::Replace, csel.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
                 let mut ksel = vec![0u8; ns];
-                for (i, &qi) in qs.iter().enumerate() {
-                    let qi = qi as usize;
-                    let base = qn[qi] - rounding_window(d, r, qn[qi]) as f64 - 8.0 * U32 * qn[qi];
+                for i in 0..c {
+                    let base = qn[i] - rounding_window(d, r, qn[i]) as f64 - 8.0 * U32 * qn[i];
                     mark_survivors(base, ub[i], g.col_as_slice(i), &rsel, &mut ksel);
                 }
-                // The union of the surviving clusters (ascending, as `sel`), gathered and screened.
+                // The union of the surviving clusters (ascending, as `sel`): their rows of xs are
+                // contiguous runs, copied into one row-major block and screened.
                 let cand: Vec<usize> = sel.iter().zip(&ksel).filter(|(_, &kk)| kk != 0).map(|(&pp, _)| pp).collect();
                 let nc: usize = cand.iter().map(|&pp| off[pp + 1] - off[pp]).sum();
-                let mut xb = Mat::<f32>::zeros(nc, d + 1);
-                for k in 0..=d {
-                    let (src, dst) = (xs.col_as_slice(k), xb.col_as_slice_mut(k));
-                    let mut t = 0;
-                    for &pp in &cand {
-                        let seg = &src[off[pp]..off[pp + 1]];
-                        dst[t..t + seg.len()].copy_from_slice(seg);
-                        t += seg.len();
-                    }
+                let mut xb = Vec::with_capacity(nc * dd);
+                for &pp in &cand {
+                    xb.extend_from_slice(&xs[off[pp] * dd..off[pp + 1] * dd]);
                 }
                 let idx: Vec<u32> = cand.iter().flat_map(|&pp| order[off[pp]..off[pp + 1]].iter().copied()).collect();
                 let mut sc = Mat::<f32>::zeros(nc, c);
-                matmul(sc.as_mut(), Accum::Replace, xb.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
+                matmul(sc.as_mut(), Accum::Replace, MatRef::from_row_major_slice(&xb, nc, dd), qblk.transpose(), 1.0f32, Par::Seq);
                 let mut mins = vec![0.0f32; nc.div_ceil(CHUNK)];
                 qs.iter()
                     .enumerate()
                     .map(|(i, &qi)| {
-                        let mut st = QueryState::new(rounding_window(d, r, qn[qi as usize]));
+                        let mut st = QueryState::new(rounding_window(d, r, qn[i]));
                         st.scan(sc.col_as_slice(i), 0, &mut mins);
-                        (qi, st.exact_best(qrow(qi as usize), &xr, d, n, |t| idx[t as usize] as usize))
+                        (qi, st.exact_best(qrow(qi as usize), xr, d, n, |t| idx[t as usize] as usize))
                     })
                     .collect()
             })
@@ -623,6 +680,36 @@ mod tests {
         assert_eq!(index.nearest(xs, qs), knn::nearest_naive(xs, qs));
         let (xr, qr) = (x.as_ref().subrows(0, 3000), q.as_ref().subrows(0, 1000));
         assert_eq!(index.nearest(xr, qr), knn::nearest_naive(xr, qr));
+    }
+
+    #[test]
+    fn the_prepared_basis_serves_its_leading_columns() {
+        // ZoomOut's use: an index of the final bases (d = 30), queries the first d columns of the
+        // basis, data transported rows (row-major) of any width d <= 30, with and without hints.
+        // The basis is offset from the origin so that centring on the query means (not the
+        // data's) is exercised.
+        let (n, m, kf) = (3000, 2500, 30);
+        let x = sheet(n, kf, 31, 0.01);
+        let q0 = sheet(m, kf, 32, 0.01);
+        let q = Mat::from_fn(m, kf, |i, k| q0[(i, k)] + 0.5 + 0.1 * k as f64);
+        let index = ClusterIndex::for_refinement(x.as_ref(), q.as_ref()).expect("large enough for an index");
+        assert!(index.holds_basis(30) && index.holds_basis(1) && !index.holds_basis(31) && !index.holds_basis(0));
+        let mix = Mat::from_fn(kf, kf, |i, j| if i == j { 1.0 } else if (i + 2) % kf == j { 0.2 } else { 0.0 });
+        let xa = &x * &mix;
+        for d in [5usize, 17, 30] {
+            let (xd, qd) = (xa.as_ref().subcols(0, d), q.as_ref().subcols(0, d));
+            let expect = knn::nearest_naive(xd, qd);
+            let rows = row_major(xd);
+            assert_eq!(index.nearest_to_basis(&rows, d, None), expect, "d={d}");
+            let stale: Vec<usize> = (0..m).map(|i| (i * 13) % n).collect();
+            assert_eq!(index.nearest_to_basis(&rows, d, Some(&stale)), expect, "d={d}, stale hint");
+            // The same through the general entry point (queries prepared for the call).
+            assert_eq!(index.nearest(xd, qd), expect, "d={d}, general path");
+        }
+        // Non-finite data goes to the brute engine (which reports whatever it finds; no panic).
+        let mut bad = row_major(xa.as_ref().subcols(0, 5));
+        bad[7] = f64::NAN;
+        assert_eq!(index.nearest_to_basis(&bad, 5, None).len(), m);
     }
 
     #[test]

@@ -22,44 +22,55 @@ use crate::error::{FmError, Result};
 use crate::knn;
 use crate::knn_clustered::ClusterIndex;
 use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, MatRef};
+use faer::{Accum, Mat, MatMut, MatRef};
 
 /// The two point clouds compared by fmap -> p2p: (data on shape 1 (n1, k), queries on shape 2
 /// (n2, k)). `phi1` and `phi2` may hold more columns than `C12` uses.
 pub fn embeddings(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<(Mat<f64>, Mat<f64>)> {
-    let t = transported(c12, phi1, phi2, adjoint)?;
+    let t = Transported::new(c12, phi1, phi2, adjoint)?;
     let (x, q) = sides(&t, c12, phi1, phi2, adjoint);
     Ok((x.to_owned(), q.to_owned()))
 }
 
 /// (data, queries) from the transported side `t` and a slice of the other basis.
-fn sides<'a>(t: &'a Mat<f64>, c12: MatRef<'_, f64>, phi1: MatRef<'a, f64>, phi2: MatRef<'a, f64>, adjoint: bool) -> (MatRef<'a, f64>, MatRef<'a, f64>) {
+fn sides<'a>(t: &'a Transported, c12: MatRef<'_, f64>, phi1: MatRef<'a, f64>, phi2: MatRef<'a, f64>, adjoint: bool) -> (MatRef<'a, f64>, MatRef<'a, f64>) {
     let (k2, k1) = c12.shape();
-    if adjoint { (phi1.subcols(0, k1), t.as_ref()) } else { (t.as_ref(), phi2.subcols(0, k2)) }
+    if adjoint { (phi1.subcols(0, k1), t.view()) } else { (t.view(), phi2.subcols(0, k2)) }
 }
 
 /// The transported side of [`embeddings`]: `Phi2 C12` (n2, k1) for the adjoint variant, else
-/// `Phi1 C12^T` (n1, k2); the other side is a plain slice of the basis.
-fn transported(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<Mat<f64>> {
-    let (k2, k1) = c12.shape();
-    if k1 > phi1.ncols() || k2 > phi2.ncols() {
-        return Err(FmError::input(format!(
-            "the functional map is {k2}x{k1} but the bases have {} and {} vectors",
-            phi1.ncols(),
-            phi2.ncols()
-        )));
+/// `Phi1 C12^T` (n1, k2); the other side is a plain slice of the basis. Stored row-major (it is
+/// computed as the column-major product C12^T Phi2^T, resp. C12 Phi1^T), the layout the cluster
+/// search reads, so that every path sees the same values.
+struct Transported {
+    rows: Vec<f64>,
+    n: usize,
+    d: usize,
+}
+
+impl Transported {
+    fn new(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<Transported> {
+        let (k2, k1) = c12.shape();
+        if k1 > phi1.ncols() || k2 > phi2.ncols() {
+            return Err(FmError::input(format!(
+                "the functional map is {k2}x{k1} but the bases have {} and {} vectors",
+                phi1.ncols(),
+                phi2.ncols()
+            )));
+        }
+        let (p1, p2) = (phi1.subcols(0, k1), phi2.subcols(0, k2));
+        let par = faer::get_global_parallelism();
+        // (d, n) column-major = (n, d) row-major.
+        let (lhs, basis) = if adjoint { (c12.transpose(), p2) } else { (c12, p1) };
+        let (n, d) = (basis.nrows(), lhs.nrows());
+        let mut rows = vec![0.0; n * d];
+        matmul(MatMut::from_column_major_slice_mut(&mut rows, d, n), Accum::Replace, lhs, basis.transpose(), 1.0, par);
+        Ok(Transported { rows, n, d })
     }
-    let (p1, p2) = (phi1.subcols(0, k1), phi2.subcols(0, k2));
-    let par = faer::get_global_parallelism();
-    Ok(if adjoint {
-        let mut q = Mat::zeros(p2.nrows(), k1);
-        matmul(q.as_mut(), Accum::Replace, p2, c12, 1.0, par);
-        q
-    } else {
-        let mut x = Mat::zeros(p1.nrows(), k2);
-        matmul(x.as_mut(), Accum::Replace, p1, c12.transpose(), 1.0, par);
-        x
-    })
+
+    fn view(&self) -> MatRef<'_, f64> {
+        MatRef::from_row_major_slice(&self.rows, self.n, self.d)
+    }
 }
 
 /// pyFM's `FM_to_p2p`: `p2p_21` (n2,) by exact nearest neighbours (module docs).
@@ -68,7 +79,9 @@ pub fn fmap_to_p2p(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_,
 }
 
 /// [`fmap_to_p2p`] with a cluster index of the two bases (built once by a refinement loop and
-/// reused at every iteration; the result is the same, only faster).
+/// reused at every iteration; the result is the same, only faster). An index from
+/// [`ClusterIndex::for_refinement`] must have been given `phi1` and `phi2` or their leading
+/// columns: its prepared query side is taken for `phi2`.
 /// `hint` (optional) is a guess of the answer, such as the previous iteration's map.
 pub fn fmap_to_p2p_indexed(
     c12: MatRef<'_, f64>,
@@ -81,12 +94,15 @@ pub fn fmap_to_p2p_indexed(
     if phi1.nrows() == 0 || phi2.nrows() == 0 {
         return Err(FmError::input("a spectrum has no vertices"));
     }
-    let t = transported(c12, phi1, phi2, adjoint)?;
+    let t = Transported::new(c12, phi1, phi2, adjoint)?;
     let (x, q) = sides(&t, c12, phi1, phi2, adjoint);
     Ok(match index {
         // (3-D embeddings go to kiddo's kd-tree, faster there than any GEMM engine.)
-        Some(ix) if x.ncols() != 3 => ix.nearest_hinted(x, q, hint),
-        _ => knn::nearest(x, q),
+        Some(_) if x.ncols() == 3 => knn::nearest(x, q),
+        // The queries are the first k2 columns of the basis the index holds prepared.
+        Some(ix) if !adjoint && ix.holds_basis(t.d) => ix.nearest_to_basis(&t.rows, t.d, hint),
+        Some(ix) => ix.nearest_hinted(x, q, hint),
+        None => knn::nearest(x, q),
     })
 }
 
