@@ -23,8 +23,9 @@ K_EIGS ?= 100
 N_DESCR ?= 100
 K_SOLVE ?= 50
 K_FINAL ?= 100
-# Orientation term of fm-solve / pyFM fit (pyFM's default 0).
-W_ORIENT ?= 0
+# Orientation term of fm-solve / pyFM fit: 1 = fm-solve's default when the meshes are known (and
+# pyFM README's recommendation); W_ORIENT=0 gives pyFM fit's default energy.
+W_ORIENT ?= 1
 BENCH_BIN ?= $(BIN)
 # Output root (e.g. BENCH_OUT=out/bench-orient for a run with other parameters: the rules do not
 # track parameters, so use another root or remove the folder when changing them).

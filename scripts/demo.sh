@@ -2,8 +2,8 @@
 # `make demo`: the whole functional-map pipeline on the FAUST_r pair bundled in the repo
 # (data/faust_r/tr_reg_000 = shape 1, tr_reg_001 = shape 2), with pyFM-like parameters:
 #   fm-laplace (cotan W, lumped mass) -> fm-eigs (K_EIGS=100 eigenpairs) -> fm-descriptors
-#   (N_DESCR=100 WKS from the 100 eigenpairs) -> fm-solve (K_SOLVE=50, pyFM's default weights,
-#   so no orientation term: W_ORIENT=0)
+#   (N_DESCR=100 WKS from the 100 eigenpairs) -> fm-solve (K_SOLVE=50, pyFM's default weights
+#   plus fm-solve's default orientation term, W_ORIENT=1; W_ORIENT=0 is pyFM fit's default energy)
 #   -> fm-zoomout (to K_FINAL=100, step 1) -> fm-p2p (p2p_21 from the final map)
 #   -> fm-eval (geodesic error on shape 1 against the .vts ground truth).
 # Prints the time of each stage and the mean geodesic error (x100). Needs only the repo.
@@ -20,7 +20,7 @@ K_EIGS=${K_EIGS:-100}
 N_DESCR=${N_DESCR:-100}
 K_SOLVE=${K_SOLVE:-50}
 K_FINAL=${K_FINAL:-100}
-W_ORIENT=${W_ORIENT:-0}
+W_ORIENT=${W_ORIENT:-1}
 T=scripts/timed.sh
 
 for t in fm-laplace fm-eigs fm-descriptors fm-solve fm-zoomout fm-p2p fm-eval; do
