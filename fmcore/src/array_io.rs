@@ -137,9 +137,10 @@ fn le8_body<'a>(bytes: &'a [u8], descr: &str) -> Option<Result<(Vec<usize>, bool
     Some(Ok((shape, fortran, &body[..n * 8])))
 }
 
-fn fast_le8<T: Copy>(bytes: &[u8], descr: &str, conv: fn([u8; 8]) -> T) -> Option<Result<Array<T>>> {
+fn fast_le8<T: bytemuck::Pod>(bytes: &[u8], descr: &str) -> Option<Result<Array<T>>> {
     Some(le8_body(bytes, descr)?.map(|(shape, fortran, body)| {
-        let data: Vec<T> = body.chunks_exact(8).map(|c| conv(c.try_into().unwrap())).collect();
+        let mut data = vec![T::zeroed(); body.len() / 8];
+        copy_from_le8(&mut data, body);
         let data = if fortran { c_order_from_fortran(&shape, data) } else { data };
         Array::new(shape, data)
     }))
@@ -237,10 +238,29 @@ fn npyfile_f64_inner<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<f64>> {
 
 /// Read a `.npy` buffer as f64 (widening any integer or f4 dtype).
 pub fn read_npy_f64(bytes: &[u8]) -> Result<Array<f64>> {
-    if let Some(r) = fast_le8(bytes, "<f8", f64::from_le_bytes) {
+    if let Some(r) = fast_le8::<f64>(bytes, "<f8") {
         return r;
     }
     npyfile_f64(open_npy(Cursor::new(bytes))?)
+}
+
+/// `dst` from the little-endian 8-byte values in `src` (8 bytes per element): one copy on
+/// little-endian targets.
+fn copy_from_le8<T: bytemuck::Pod>(dst: &mut [T], src: &[u8]) {
+    let bytes: &mut [u8] = bytemuck::cast_slice_mut(dst);
+    bytes.copy_from_slice(src);
+    if cfg!(target_endian = "big") {
+        bytes.chunks_exact_mut(8).for_each(|c| c.reverse());
+    }
+}
+
+/// Append the values of `src` (8-byte elements) to `out` as little-endian bytes.
+fn extend_le8<T: bytemuck::Pod>(out: &mut Vec<u8>, src: &[T]) {
+    let start = out.len();
+    out.extend_from_slice(bytemuck::cast_slice(src));
+    if cfg!(target_endian = "big") {
+        out[start..].chunks_exact_mut(8).for_each(|c| c.reverse());
+    }
 }
 
 /// Read a 2-D (or 1-D: one column) `.npy` buffer as a column-major matrix, widening like
@@ -263,9 +283,7 @@ pub fn read_npy_mat(bytes: &[u8], what: &str) -> Result<Mat<f64>> {
                 if fortran {
                     for (jj, col) in cols.iter_mut().enumerate() {
                         let j = j0 + jj;
-                        for (o, b) in col.iter_mut().zip(body[j * r * 8..(j + 1) * r * 8].chunks_exact(8)) {
-                            *o = f8(b);
-                        }
+                        copy_from_le8(col, &body[j * r * 8..(j + 1) * r * 8]);
                     }
                 } else {
                     let w = cols.len();
@@ -286,7 +304,7 @@ pub fn read_npy_mat(bytes: &[u8], what: &str) -> Result<Mat<f64>> {
 
 /// Read a `.npy` buffer as i64 (integers of any width; floats only if every value is whole).
 pub fn read_npy_i64(bytes: &[u8]) -> Result<Array<i64>> {
-    if let Some(r) = fast_le8(bytes, "<i8", i64::from_le_bytes) {
+    if let Some(r) = fast_le8::<i64>(bytes, "<i8") {
         return r;
     }
     npyfile_i64(open_npy(Cursor::new(bytes))?)
@@ -324,10 +342,7 @@ pub fn npy_header(descr: &str, fortran: bool, shape: &[usize]) -> Vec<u8> {
 pub fn npy_f64(shape: &[usize], data: &[f64]) -> Vec<u8> {
     assert_eq!(shape.iter().product::<usize>(), data.len());
     let mut out = npy_header("<f8", false, shape);
-    out.reserve(data.len() * 8);
-    for v in data {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
+    extend_le8(&mut out, data);
     out
 }
 
@@ -335,10 +350,7 @@ pub fn npy_f64(shape: &[usize], data: &[f64]) -> Vec<u8> {
 pub fn npy_i64(shape: &[usize], data: &[i64]) -> Vec<u8> {
     assert_eq!(shape.iter().product::<usize>(), data.len());
     let mut out = npy_header("<i8", false, shape);
-    out.reserve(data.len() * 8);
-    for v in data {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
+    extend_le8(&mut out, data);
     out
 }
 
@@ -348,8 +360,9 @@ pub fn npy_mat(m: MatRef<'_, f64>) -> Vec<u8> {
     let mut out = npy_header("<f8", true, &[r, c]);
     out.reserve(r * c * 8);
     for j in 0..c {
-        for v in m.col(j).iter() {
-            out.extend_from_slice(&v.to_le_bytes());
+        match m.col(j).try_as_col_major() {
+            Some(col) => extend_le8(&mut out, col.as_slice()),
+            None => m.col(j).iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
         }
     }
     out
