@@ -67,6 +67,10 @@ pub struct EigsOptions {
     pub seed: u64,
     /// Maximum number of restarts before giving up.
     pub max_restarts: usize,
+    /// Also measure the result: [`EigsStats::max_residual`] and [`EigsStats::max_orth_error`]
+    /// (products with W and M and a k x k Gram matrix, about 5 % of the solve at 5k vertices;
+    /// NaN when off).
+    pub check: bool,
 }
 
 impl EigsOptions {
@@ -79,6 +83,7 @@ impl EigsOptions {
             shift: None,
             seed: 0x5eed_f00d,
             max_restarts: 500,
+            check: false,
         }
     }
 }
@@ -101,9 +106,10 @@ pub struct EigsStats {
     pub restarts: usize,
     /// Stored values of the Cholesky factor.
     pub nnz_factor: usize,
-    /// max_i ||W phi_i - lambda_i M phi_i||_{Ml^-1} / (lambda_k + s), Ml the lumped mass.
+    /// max_i ||W phi_i - lambda_i M phi_i||_{Ml^-1} / (lambda_k + s), Ml the lumped mass
+    /// (NaN unless [`EigsOptions::check`]).
     pub max_residual: f64,
-    /// max |Phi^T M Phi - I|.
+    /// max |Phi^T M Phi - I| (NaN unless [`EigsOptions::check`]).
     pub max_orth_error: f64,
     pub t_factor: f64,
     pub t_solve: f64,
@@ -516,9 +522,38 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
         (ev, x)
     };
 
-    // Diagnostics on the active problem: residuals and M-orthonormality.
     let mut evecs_a = evecs_a;
     fix_signs(evecs_a.as_mut());
+    (stats.max_residual, stats.max_orth_error) =
+        if opts.check { result_errors(&w, &m_sparse, &evals, evecs_a.as_ref(), &active, &lumped, shift) } else { (f64::NAN, f64::NAN) };
+
+    // Back to all vertices (0 on removed ones).
+    let evecs = if removed == 0 {
+        evecs_a
+    } else {
+        let mut e = Mat::zeros(n, k);
+        for j in 0..k {
+            for (ia, &i) in active.iter().enumerate() {
+                e[(i, j)] = evecs_a[(ia, j)];
+            }
+        }
+        e
+    };
+    stats.t_total = t0.elapsed().as_secs_f64();
+    Ok(Eigen { evals, evecs, stats })
+}
+
+/// Residual and M-orthonormality of the eigenpairs of the active problem (see [`EigsStats`]).
+fn result_errors(
+    w: &SparseColMat<usize, f64>,
+    m_sparse: &SparseColMat<usize, f64>,
+    evals: &[f64],
+    evecs_a: MatRef<'_, f64>,
+    active: &[usize],
+    lumped: &[f64],
+    shift: f64,
+) -> (f64, f64) {
+    let (na, k) = evecs_a.shape();
     let mut wx = Mat::zeros(na, k);
     sparse_dense_matmul(wx.as_mut(), Accum::Replace, w.as_ref(), evecs_a.as_ref(), 1.0, Par::Seq);
     let mut mx = Mat::zeros(na, k);
@@ -540,23 +575,7 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
             orth = orth.max((g[(i, j)] - if i == j { 1.0 } else { 0.0 }).abs());
         }
     }
-    stats.max_residual = max_res;
-    stats.max_orth_error = orth;
-
-    // Back to all vertices (0 on removed ones).
-    let evecs = if removed == 0 {
-        evecs_a
-    } else {
-        let mut e = Mat::zeros(n, k);
-        for j in 0..k {
-            for (ia, &i) in active.iter().enumerate() {
-                e[(i, j)] = evecs_a[(ia, j)];
-            }
-        }
-        e
-    };
-    stats.t_total = t0.elapsed().as_secs_f64();
-    Ok(Eigen { evals, evecs, stats })
+    (max_res, orth)
 }
 
 /// Lock a Ritz pair when its residual is below LOCK_FACTOR * tol.
@@ -750,7 +769,7 @@ mod tests {
 
     fn run(mesh: &Mesh, k: usize, kind: MassKind) -> Eigen {
         let lap = laplacian(mesh, kind).unwrap();
-        let e = laplacian_eigs(&lap, &EigsOptions::new(k), &mut |_| {}).unwrap();
+        let e = laplacian_eigs(&lap, &EigsOptions { check: true, ..EigsOptions::new(k) }, &mut |_| {}).unwrap();
         assert!(e.stats.max_orth_error < 1e-10, "orth {}", e.stats.max_orth_error);
         assert!(e.stats.max_residual < 1e-8, "residual {}", e.stats.max_residual);
         for w in e.evals.windows(2) {

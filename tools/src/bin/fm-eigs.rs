@@ -62,9 +62,13 @@ struct Args {
     /// Seed of the random start block.
     #[arg(long, default_value_t = 0x5eed_f00d, hide = true)]
     seed: u64,
-    /// Print solver statistics (JSON) on stderr.
+    /// Print solver statistics on stderr (solves, restarts, time per phase).
     #[arg(long)]
     stats: bool,
+    /// Also measure the result: the largest residual ||W phi - lambda M phi|| (relative) and
+    /// max |Phi^T M Phi - I|, printed on stderr (and in the --stats line).
+    #[arg(long)]
+    check: bool,
     #[command(flatten)]
     common: CommonArgs,
 }
@@ -130,11 +134,18 @@ fn body(args: &Args) -> Result<()> {
     opts.block = args.block;
     opts.max_basis = args.max_basis;
     opts.seed = args.seed;
+    opts.check = args.check;
     let progress = Progress::new(TOOL, quiet);
     let eig = laplacian_eigs(&lap, &opts, &mut |msg| progress.update(msg)).map_err(|e| e.context(name))?;
     progress.done();
     if args.stats {
         eprintln!("{TOOL}: stats {:?}", eig.stats);
+    }
+    if args.check {
+        eprintln!(
+            "{TOOL}: {name}: check: max relative residual {:.2e}, max |Phi^T M Phi - I| {:.2e}",
+            eig.stats.max_residual, eig.stats.max_orth_error
+        );
     }
     let spec = Spectrum { evals: eig.evals, evecs: eig.evecs, mass: lap.mass.lumped(), mesh };
     write_output(out, &spec.to_npz()?)
