@@ -16,7 +16,9 @@ pub const ROW_CHUNK: usize = 2048;
 pub fn gemm_tn(x: MatRef<'_, f64>, y: MatRef<'_, f64>) -> Mat<f64> {
     use rayon::prelude::*;
     let n = x.nrows();
-    let chunks = n.div_ceil(ROW_CHUNK).max(1);
+    // A power of two of chunks, so that they spread evenly over 2, 4, ... threads (5000 rows: 4
+    // chunks of 1250 rather than 3 of 1667, two of them on one of 2 threads).
+    let chunks = n.div_ceil(ROW_CHUNK).max(1).next_power_of_two();
     let parts: Vec<Mat<f64>> = (0..chunks)
         .into_par_iter()
         .map(|c| {
@@ -68,7 +70,7 @@ mod tests {
 
     #[test]
     fn row_split_products_equal_the_plain_ones() {
-        // 5000 rows: three chunks of the inner dimension; 700: one.
+        // 5000 rows: four chunks of the inner dimension; 700: one.
         for n in [5000, 700] {
             let (x, y, c) = (mat(n, 7, 1), mat(n, 5, 2), mat(7, 5, 3));
             let plain = x.transpose() * &y;
