@@ -143,14 +143,16 @@ pub fn p2p_to_fmap(p2p_21: &[usize], phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64
     if let Some(&bad) = p2p_21.iter().find(|&&j| j >= n1) {
         return Err(FmError::input(format!("point map entry {bad} out of range for shape 1 with {n1} vertices")));
     }
-    // M2 Pi21 Phi1 (n2, k1), then Phi2^T times it.
+    // M2 Pi21 Phi1 (n2, k1), a column per task, then Phi2^T times it.
+    use rayon::prelude::*;
     let mut pulled = Mat::<f64>::zeros(n2, k1);
-    for k in 0..k1 {
+    pulled.as_mut().par_col_iter_mut().enumerate().for_each(|(k, dst)| {
         let src = crate::knn::col(phi1, k);
-        for ((o, &j), &m) in pulled.col_as_slice_mut(k).iter_mut().zip(p2p_21).zip(mass2) {
+        let dst = dst.try_as_col_major_mut().expect("contiguous column").as_slice_mut();
+        for ((o, &j), &m) in dst.iter_mut().zip(p2p_21).zip(mass2) {
             *o = m * src[j];
         }
-    }
+    });
     Ok(crate::tall::gemm_tn(phi2, pulled.as_ref()))
 }
 
