@@ -54,6 +54,13 @@ fn sphere_spectrum_through_a_pipe() {
     assert!(st.success());
     let s2 = fmcore::formats::Spectrum::from_npz(std::fs::read(&o).unwrap()).unwrap();
     assert_eq!(s2.evals, spec.evals);
+    // --check measures the result and reports it on stderr (same output file contents).
+    let out = Command::new(EIGS).args([off.to_str().unwrap(), "-k", "16", "--check", "-o", o.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let num = |after: &str| -> f64 { err.split(after).nth(1).unwrap().split([',', '\n']).next().unwrap().trim().parse().unwrap() };
+    let (res, orth) = (num("max relative residual "), num("max |Phi^T M Phi - I| "));
+    assert!(res > 0.0 && res < 1e-8 && orth < 1e-10, "{err}");
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -247,6 +247,7 @@ pub fn read_npy_f64(bytes: &[u8]) -> Result<Array<f64>> {
 /// `dst` from the little-endian 8-byte values in `src` (8 bytes per element): one copy on
 /// little-endian targets.
 fn copy_from_le8<T: bytemuck::Pod>(dst: &mut [T], src: &[u8]) {
+    debug_assert_eq!(std::mem::size_of::<T>(), 8);
     let bytes: &mut [u8] = bytemuck::cast_slice_mut(dst);
     bytes.copy_from_slice(src);
     if cfg!(target_endian = "big") {
@@ -256,6 +257,7 @@ fn copy_from_le8<T: bytemuck::Pod>(dst: &mut [T], src: &[u8]) {
 
 /// Append the values of `src` (8-byte elements) to `out` as little-endian bytes.
 fn extend_le8<T: bytemuck::Pod>(out: &mut Vec<u8>, src: &[T]) {
+    debug_assert_eq!(std::mem::size_of::<T>(), 8);
     let start = out.len();
     out.extend_from_slice(bytemuck::cast_slice(src));
     if cfg!(target_endian = "big") {
