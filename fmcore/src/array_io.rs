@@ -111,8 +111,6 @@ fn c_order_from_fortran<T: Copy>(shape: &[usize], data: Vec<T>) -> Vec<T> {
     out
 }
 
-/// Fast path for the common little-endian f8/i8 arrays: header parsed by npyz, data converted
-/// straight from the byte slice. None when the dtype is anything else.
 /// A plain little-endian 8-byte `.npy` of dtype `descr` (e.g. "<f8"): its shape, whether it is
 /// Fortran-ordered, and exactly its data bytes (an error when they are truncated). None for any
 /// other dtype or an unreadable header (the general reader then reports it).
@@ -137,6 +135,8 @@ fn le8_body<'a>(bytes: &'a [u8], descr: &str) -> Option<Result<(Vec<usize>, bool
     Some(Ok((shape, fortran, &body[..n * 8])))
 }
 
+/// Fast path for the common little-endian f8/i8 arrays: header parsed by npyz, data copied
+/// straight from the byte slice. None when the dtype is anything else.
 fn fast_le8<T: bytemuck::Pod>(bytes: &[u8], descr: &str) -> Option<Result<Array<T>>> {
     Some(le8_body(bytes, descr)?.map(|(shape, fortran, body)| {
         let mut data = vec![T::zeroed(); body.len() / 8];

@@ -411,7 +411,8 @@ impl ClusterIndex {
     /// d columns of the query basis of [`ClusterIndex::for_refinement`], whose preparation is
     /// reused. Needs [`ClusterIndex::holds_basis`]`(d)` and n the data row count of the index.
     pub fn nearest_to_basis(&self, xr: &[f64], d: usize, hint: Option<&[usize]>) -> Vec<usize> {
-        let qp = self.basis.as_ref().filter(|b| d >= 1 && d <= b.k).expect("nearest_to_basis: no prepared basis of that dimension");
+        assert!(self.holds_basis(d), "nearest_to_basis: no prepared basis of dimension {d}");
+        let qp = self.basis.as_ref().expect("checked by holds_basis");
         assert_eq!(xr.len() % d, 0, "nearest_to_basis: ragged data");
         self.search(xr, d, qp, hint)
     }

@@ -2,8 +2,9 @@
 fm-zoomout, fm-p2p, fm-eval) on the bundled FAUST_r pair must reach a good map.
 
 Threshold: pyFM with the same parameters (100 eigenpairs, 100 WKS, fit at k=50 with its default
-weights, ZoomOut to 100) reaches a mean geodesic error of 0.0123 on this pair (measured by
-fm-eval, see docs/eval.md), and 0.0235 without the ZoomOut stage (fit at k=50 only); a broken
+weights plus the orientation term, ZoomOut to 100) reaches a mean geodesic error of 0.0123 on this
+pair (measured by fm-eval, see docs/eval.md; ours 0.0122), and ours 0.0246 without the ZoomOut
+stage (fit at k=50 only; 0.0235 for pyFM without the orientation term); a broken
 stage (wrong sign convention, transposed map, bad descriptors) gives far larger errors. We require
 < 0.02: between a working pipeline and one that lost its refinement.
 """
