@@ -11,7 +11,8 @@
 # PYFM     1: also run scripts/pyfm_pipeline.py (BLAS pinned and unpinned) on the same pairs
 #
 # Layout: shape/X.{L.npz,S.npz,wks.npy} (+ .time each: seconds of that stage for shape X),
-# pair/A__B/{C0.npy,C.npy,p2p.npy,report.json} (+ solve/zoomout/p2p/eval .time),
+# pair/A__B/{C0.npy,C.npy,p2p.npy,report.json} (+ solve/zoomout/eval .time; p2p.npy comes out of
+# fm-zoomout --p2p-out, so its time is in zoomout.time),
 # pair/A__B/pyfm_{p2p.npy,pinned.json,unpinned.json,report.json}, summary.{md,json}, curves.png.
 # Shape 1 = A (first column of the pair list), shape 2 = B; p2p.npy is p2p_21 (B -> A), the
 # error is measured on A.
@@ -56,10 +57,13 @@ ifeq ($(PYFM),1)
 BENCH_REPORTS += $(foreach p,$(BENCH_PAIRS),$(BD)/pair/$(p)/pyfm_report.json)
 endif
 
-# Keep every intermediate (the chain of pattern rules would otherwise delete them). Not
-# `.SECONDARY:` without prerequisites: that makes the per-pair reports secondary too, and a
-# missing report is then never built when summary.md exists (e.g. a second run with more PAIRS).
-.PRECIOUS: $(BD)/shape/% $(BD)/pair/%
+# Keep every intermediate (the chain of pattern rules would otherwise delete them). .PRECIOUS
+# takes the target patterns of the rules themselves: a broader pattern such as $(BD)/pair/%
+# matches no rule and keeps nothing. Not `.SECONDARY:` without prerequisites: that makes the
+# per-pair reports secondary too, and a missing report is then never built when summary.md
+# exists (e.g. a second run with more PAIRS).
+.PRECIOUS: $(BD)/shape/%.L.npz $(BD)/shape/%.S.npz $(BD)/shape/%.wks.npy \
+    $(BD)/pair/%/C0.npy $(BD)/pair/%/C.npy $(BD)/pair/%/p2p.npy $(BD)/pair/%/pyfm_p2p.npy
 .DELETE_ON_ERROR:
 
 .PHONY: bench bench-pairs
@@ -93,10 +97,11 @@ $(BD)/pair/%/C0.npy: $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(ca
 	@mkdir -p $(@D)
 	$(TIMED) $(@D)/solve.time $(BENCH_BIN)/fm-solve -q $(word 1,$^) $(word 2,$^) --descr1 $(word 3,$^) --descr2 $(word 4,$^) \
 	    -k $(K_SOLVE) --w-orient $(W_ORIENT) -o $@
-$(BD)/pair/%/C.npy: $(BD)/pair/%/C0.npy $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz
-	$(TIMED) $(@D)/zoomout.time $(BENCH_BIN)/fm-zoomout -q $(word 2,$^) $(word 3,$^) $< --k-final $(K_FINAL) -o $@
-$(BD)/pair/%/p2p.npy: $(BD)/pair/%/C.npy $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz
-	$(TIMED) $(@D)/p2p.time $(BENCH_BIN)/fm-p2p -q $(word 2,$^) $(word 3,$^) $< -o $@
+# ZoomOut writes the point map of its final C too (--p2p-out, the exact map fm-p2p would give,
+# searched with ZoomOut's own index): one rule with both targets, timed as the zoomout stage.
+$(BD)/pair/%/C.npy $(BD)/pair/%/p2p.npy: $(BD)/pair/%/C0.npy $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz
+	$(TIMED) $(@D)/zoomout.time $(BENCH_BIN)/fm-zoomout -q $(word 2,$^) $(word 3,$^) $< --k-final $(K_FINAL) \
+	    -o $(@D)/C.npy --p2p-out $(@D)/p2p.npy
 $(BD)/pair/%/report.json: $(BD)/pair/%/p2p.npy
 	$(TIMED) $(@D)/eval.time $(BENCH_BIN)/fm-eval -q $(DD)/$(call pair_first,$*).off $< --gt $(call gt_args,$*) \
 	    --label fmtools -o $@

@@ -192,20 +192,29 @@ mod tests {
 
     #[test]
     fn reduced_ops_equal_projection_of_full_operator() {
-        let m = grid(5, 4);
-        let n = m.n_vertices();
-        let phi = Mat::from_fn(n, 3, |i, k| ((i * (k + 2)) as f64 * 0.37).sin());
-        let ws = Mat::from_fn(n, 2, |i, j| ((i + 3 * j) as f64 * 0.21).cos());
-        let ops = reduced_orientation_ops(&m, phi.as_ref(), ws.as_ref(), 1.0);
-        let area = vec![1.0; n]; // unit areas: Phi^T diag(area) O Phi = Phi^T W Phi
-        for j in 0..2 {
-            let w: Vec<f64> = (0..n).map(|i| ws[(i, j)]).collect();
-            for k in 0..3 {
-                let pk: Vec<f64> = (0..n).map(|i| phi[(i, k)]).collect();
-                let og = apply_orientation_op(&m, &area, &w, &pk);
-                for i in 0..3 {
-                    let v: f64 = (0..n).map(|x| phi[(x, i)] * og[x]).sum();
-                    assert!((ops[j][(i, k)] - v).abs() < 1e-12);
+        // A flat grid with 3 basis functions, and a bent one with 19 and varying normals; both
+        // orientations.
+        for (nx, ny, k, bend) in [(5, 4, 3, 0.0), (9, 7, 19, 0.3)] {
+            let mut m = grid(nx, ny);
+            for p in &mut m.vertices {
+                p[2] = bend * (3.0 * p[0]).sin() * (2.0 * p[1]).cos();
+            }
+            let n = m.n_vertices();
+            let phi = Mat::from_fn(n, k, |i, c| ((i * (c + 2)) as f64 * 0.37).sin());
+            let ws = Mat::from_fn(n, 2, |i, j| ((i + 3 * j) as f64 * 0.21).cos());
+            for sign in [1.0, -1.0] {
+                let ops = reduced_orientation_ops(&m, phi.as_ref(), ws.as_ref(), sign);
+                let area = vec![1.0; n]; // unit areas: Phi^T diag(area) O Phi = Phi^T W Phi
+                for j in 0..2 {
+                    let w: Vec<f64> = (0..n).map(|i| ws[(i, j)]).collect();
+                    for c in 0..k {
+                        let pk: Vec<f64> = (0..n).map(|i| phi[(i, c)]).collect();
+                        let og = apply_orientation_op(&m, &area, &w, &pk);
+                        for i in 0..k {
+                            let v: f64 = sign * (0..n).map(|x| phi[(x, i)] * og[x]).sum::<f64>();
+                            assert!((ops[j][(i, c)] - v).abs() < 1e-12, "grid {nx}x{ny} k {k}: {} vs {v}", ops[j][(i, c)]);
+                        }
+                    }
                 }
             }
         }

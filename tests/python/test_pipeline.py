@@ -1,5 +1,5 @@
 """`make demo` end to end: the whole pipeline (fm-laplace, fm-eigs, fm-descriptors, fm-solve,
-fm-zoomout, fm-p2p, fm-eval) on the bundled FAUST_r pair must reach a good map.
+fm-zoomout with --p2p-out, fm-eval) on the bundled FAUST_r pair must reach a good map.
 
 Threshold: pyFM with the same parameters (100 eigenpairs, 100 WKS, fit at k=50 with its default
 weights plus the orientation term, ZoomOut to 100) reaches a mean geodesic error of 0.0123 on this
