@@ -12,20 +12,43 @@ import json
 import os
 import subprocess
 
+import pytest
+
 from conftest import ROOT
 
 THRESHOLD = 0.02
 
 
-def test_demo_pipeline_reaches_low_error(tmp_path):
-    env = dict(os.environ, OUT=str(tmp_path / "demo"))
-    r = subprocess.run(["bash", str(ROOT / "scripts" / "demo.sh")], cwd=ROOT, env=env, capture_output=True, text=True)
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    """One run of scripts/demo.sh: (its stdout, its output folder)."""
+    out = tmp_path_factory.mktemp("demo")
+    r = subprocess.run(["bash", str(ROOT / "scripts" / "demo.sh")], cwd=ROOT, env=dict(os.environ, OUT=str(out)),
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert "mean geodesic error x100" in r.stdout
+    return r.stdout, out
+
+
+def test_demo_pipeline_reaches_low_error(demo):
+    stdout, out = demo
+    assert "mean geodesic error x100" in stdout
     for stage in ("laplace", "eigs", "wks", "solve", "zoomout", "p2p", "eval"):
-        assert stage in r.stdout
-    res = json.loads((tmp_path / "demo" / "demo.json").read_text())
-    rep = json.loads((tmp_path / "demo" / "report.json").read_text())
+        assert stage in stdout
+    res = json.loads((out / "demo.json").read_text())
+    rep = json.loads((out / "report.json").read_text())
     assert rep["n_pairs"] == 5000
     assert res["mean"] < THRESHOLD, f"mean geodesic error {res['mean']:.4f} >= {THRESHOLD}"
-    assert (tmp_path / "demo" / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_point_map_is_fm_p2p_of_the_final_map(demo, tmp_path):
+    """The demo takes p2p_21 from fm-zoomout --p2p-out: it must be exactly fm-p2p's map of the
+    refined C12 (the same exact nearest neighbours, searched with ZoomOut's index)."""
+    import numpy as np
+
+    _, out = demo
+    sep = tmp_path / "p2p_sep.npy"
+    subprocess.run([str(ROOT / "target" / "release" / "fm-p2p"), "-q", str(out / "tr_reg_000.S.npz"), str(out / "tr_reg_001.S.npz"),
+                    str(out / "C12.npy"), "-o", str(sep)], check=True)
+    ours, ref = np.load(out / "p2p_21.npy"), np.load(sep)
+    assert ours.shape == (5000,) and np.array_equal(ours, ref)
