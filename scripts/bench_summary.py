@@ -137,13 +137,13 @@ def main():
         for s in STAGES + ["total"]:
             md.append(f"| {s} | {fmt(st_ours[s])} | {fmt(st_py[s])} | {fmt(summary['speedup'][s], 1)}x |")
         md.append(f"| eval (fm-eval, both) | {fmt(st_ours['eval'])} | | |")
-        if st_ours["p2p"] is None:
-            md += ["", "fmtools' p2p comes out of fm-zoomout (`--p2p-out`): its time is in the zoomout row."]
     else:
         md += [f"Mean geodesic error (x100): **fmtools {100 * summary['error']:.3f}**.", "",
                "| stage (s per pair) | fmtools |", "|---|---:|"]
         for s in STAGES + ["total", "eval"]:
             md.append(f"| {s} | {fmt(st_ours[s])} |")
+    if st_ours["p2p"] is None:
+        md += ["", "fmtools' p2p comes out of fm-zoomout (`--p2p-out`): its time is in the zoomout row."]
     md += ["", "| pair (shape 1 <- shape 2) | gt pairs | fmtools error x100 | pyFM error x100 | fmtools s | pyFM s |",
            "|---|---:|---:|---:|---:|---:|"]
     for r in rows:
