@@ -308,6 +308,15 @@ struct PreparedQueries {
     qf: Mat<f32>,
     /// The original queries, row-major (m, k), in their own order (for the exact comparisons).
     qr: Vec<f64>,
+    /// Per query cluster, its centre (mean of the members, centred: minus mu), row-major (clusters, k).
+    cq: Vec<f64>,
+    /// Per query (own order), prefix sums over the coordinates (m, k + 1): entry d is
+    /// sum_{j<d} ((q_j - mu_j) as f32)^2 (the f32 norm ||q32||^2 in d dimensions) in `qn_pre`, and
+    /// sum_{j<d} (q_j - mu_j - cq_j)^2 (the squared distance to its cluster's centre) in `rq_pre`,
+    /// each summed in coordinate order: the same values as summing the first d terms at search
+    /// time, where d grows by one per ZoomOut iteration.
+    qn_pre: Vec<f64>,
+    rq_pre: Vec<f64>,
 }
 
 impl PreparedQueries {
@@ -326,7 +335,30 @@ impl PreparedQueries {
             }
         });
         let qr = row_major(queries);
-        qr.iter().all(|v| v.is_finite() && v.abs() < 1e15).then_some(PreparedQueries { k, mu, qf, qr })
+        if !qr.iter().all(|v| v.is_finite() && v.abs() < 1e15) {
+            return None;
+        }
+        let row = |i: usize| &qr[i * k..(i + 1) * k];
+        let mut cq = vec![0.0f64; qclusters.len() * k];
+        let (mut qn_pre, mut rq_pre) = (vec![0.0f64; m * (k + 1)], vec![0.0f64; m * (k + 1)]);
+        for (ci, qs) in qclusters.iter().enumerate() {
+            let centre = &mut cq[ci * k..(ci + 1) * k];
+            for &qi in qs {
+                for (a, &v) in centre.iter_mut().zip(row(qi as usize)) {
+                    *a += v;
+                }
+            }
+            centre.iter_mut().zip(&mu).for_each(|(a, &mm)| *a = *a / qs.len() as f64 - mm);
+            for &qi in qs {
+                let qi = qi as usize;
+                let (qn, rq) = (&mut qn_pre[qi * (k + 1)..(qi + 1) * (k + 1)], &mut rq_pre[qi * (k + 1)..(qi + 1) * (k + 1)]);
+                for (j, ((&v, &mm), &a)) in row(qi).iter().zip(&mu).zip(centre.iter()).enumerate() {
+                    qn[j + 1] = qn[j] + ((v - mm) as f32 as f64).powi(2);
+                    rq[j + 1] = rq[j] + (v - mm - a) * (v - mm - a);
+                }
+            }
+        }
+        Some(PreparedQueries { k, mu, qf, qr, cq, qn_pre, rq_pre })
     }
 
     fn nrows(&self) -> usize {
@@ -502,26 +534,13 @@ impl ClusterIndex {
                 let c = qs.len();
                 let qblk = qp.qf.as_ref().subrows(qoff[ci], c).subcols(0, dd);
                 let qrow = |qi: usize| qp.row(qi, d);
-                // ||q32||^2 (f64 sums of the f32-rounded centred coordinates, as the data's).
-                let qn: Vec<f64> = qs
-                    .iter()
-                    .map(|&qi| qrow(qi as usize).iter().zip(mu).map(|(&v, &a)| ((v - a) as f32 as f64).powi(2)).sum())
-                    .collect();
-                // Query cluster centre (centred like the data) and ||q - cq|| for each query, in f64.
-                let mut cq = vec![0.0f64; d];
-                for &qi in qs {
-                    for (a, &v) in cq.iter_mut().zip(qrow(qi as usize)) {
-                        *a += v;
-                    }
-                }
-                cq.iter_mut().zip(mu).for_each(|(a, &m)| *a = *a / c as f64 - m);
-                let rq: Vec<f64> = qs
-                    .iter()
-                    .map(|&qi| {
-                        let s2: f64 = qrow(qi as usize).iter().zip(&cq).zip(mu).map(|((&v, &a), &m)| (v - m - a) * (v - m - a)).sum();
-                        s2.sqrt() * (1.0 + 1e-10)
-                    })
-                    .collect();
+                // ||q32||^2 (f64 sums of the f32-rounded centred coordinates, as the data's), the
+                // query cluster's centre (centred like the data) and ||q - cq|| for each query, in
+                // f64: the first d coordinates of the tables prepared once.
+                let pre = |t: &[f64], qi: u32| t[qi as usize * (qp.k + 1) + d];
+                let qn: Vec<f64> = qs.iter().map(|&qi| pre(&qp.qn_pre, qi)).collect();
+                let cq = &qp.cq[ci * qp.k..ci * qp.k + d];
+                let rq: Vec<f64> = qs.iter().map(|&qi| pre(&qp.rq_pre, qi).sqrt() * (1.0 + 1e-10)).collect();
                 // ||cq - c_p|| for every leaf (f64 from the f32 centres: p x d, no GEMM needed).
                 let mut dcp = vec![0.0f64; p];
                 for (k, &a) in cq.iter().enumerate() {
@@ -711,6 +730,32 @@ mod tests {
         let mut bad = row_major(xa.as_ref().subcols(0, 5));
         bad[7] = f64::NAN;
         assert_eq!(index.nearest_to_basis(&bad, 5, None).len(), m);
+    }
+
+    #[test]
+    fn prepared_query_tables_equal_the_sums_over_leading_columns() {
+        // The per-query prefix sums and cluster centres that the search reads for dimension d must
+        // be exactly what summing the first d coordinates gives (the bounds depend on them, and
+        // loose ones still give the exact argmin, so the search tests above cannot see an error).
+        let (m, k) = (700, 12);
+        let q0 = sheet(m, k, 5, 0.01);
+        let q = Mat::from_fn(m, k, |i, j| q0[(i, j)] + 0.3 * j as f64);
+        let qcl = clusters(centred_f32(q.as_ref(), &col_means(q.as_ref())).as_ref(), QUERY_LEAF);
+        let qp = PreparedQueries::new(q.as_ref(), &qcl).expect("finite");
+        let mu = col_means(q.as_ref());
+        for (ci, qs) in qcl.iter().enumerate() {
+            for d in [0usize, 1, 5, k] {
+                let cq: Vec<f64> = (0..d).map(|j| qs.iter().map(|&i| q[(i as usize, j)]).sum::<f64>() / qs.len() as f64 - mu[j]).collect();
+                assert_eq!(&qp.cq[ci * k..ci * k + d], &cq[..], "cluster {ci}, d {d}");
+                for &i in qs {
+                    let i = i as usize;
+                    let qn: f64 = (0..d).map(|j| ((q[(i, j)] - mu[j]) as f32 as f64).powi(2)).sum();
+                    let rq: f64 = (0..d).map(|j| (q[(i, j)] - mu[j] - cq[j]) * (q[(i, j)] - mu[j] - cq[j])).sum();
+                    assert_eq!(qp.qn_pre[i * (k + 1) + d], qn, "query {i}, d {d}");
+                    assert_eq!(qp.rq_pre[i * (k + 1) + d], rq, "query {i}, d {d}");
+                }
+            }
+        }
     }
 
     #[test]
