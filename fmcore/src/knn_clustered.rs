@@ -295,6 +295,9 @@ pub struct ClusterIndex {
     basis: Option<PreparedQueries>,
 }
 
+/// Stride of the stored prefix sums of [`PreparedQueries`] (memory m k / 8 per table).
+const PREFIX_STRIDE: usize = 8;
+
 /// The query side of a search, independent of the data: searches against the first d <= k
 /// columns of the same queries (ZoomOut's growing bases, ICP's fixed one) share it.
 #[derive(Debug, Clone)]
@@ -310,11 +313,12 @@ struct PreparedQueries {
     qr: Vec<f64>,
     /// Per query cluster, its centre (mean of the members, centred: minus mu), row-major (clusters, k).
     cq: Vec<f64>,
-    /// Per query (own order), prefix sums over the coordinates (m, k + 1): entry d is
-    /// sum_{j<d} ((q_j - mu_j) as f32)^2 (the f32 norm ||q32||^2 in d dimensions) in `qn_pre`, and
-    /// sum_{j<d} (q_j - mu_j - cq_j)^2 (the squared distance to its cluster's centre) in `rq_pre`,
-    /// each summed in coordinate order: the same values as summing the first d terms at search
-    /// time, where d grows by one per ZoomOut iteration.
+    /// Per query (own order), sums over its first coordinates, every PREFIX_STRIDE-th prefix
+    /// (m, k / PREFIX_STRIDE + 1): entry b of `qn_pre` is sum_{j < b S} ((q_j - mu_j) as f32)^2
+    /// (the f32 norm ||q32||^2), of `rq_pre` sum_{j < b S} (q_j - mu_j - cq_j)^2 (the squared
+    /// distance to its cluster's centre). [`PreparedQueries::qn`] and [`PreparedQueries::rq2`]
+    /// add the last terms: the same values, summed in coordinate order, as summing all d terms
+    /// at search time (d grows by one per ZoomOut iteration).
     qn_pre: Vec<f64>,
     rq_pre: Vec<f64>,
 }
@@ -340,7 +344,8 @@ impl PreparedQueries {
         }
         let row = |i: usize| &qr[i * k..(i + 1) * k];
         let mut cq = vec![0.0f64; qclusters.len() * k];
-        let (mut qn_pre, mut rq_pre) = (vec![0.0f64; m * (k + 1)], vec![0.0f64; m * (k + 1)]);
+        let nb = k / PREFIX_STRIDE + 1;
+        let (mut qn_pre, mut rq_pre) = (vec![0.0f64; m * nb], vec![0.0f64; m * nb]);
         for (ci, qs) in qclusters.iter().enumerate() {
             let centre = &mut cq[ci * k..(ci + 1) * k];
             for &qi in qs {
@@ -351,14 +356,40 @@ impl PreparedQueries {
             centre.iter_mut().zip(&mu).for_each(|(a, &mm)| *a = *a / qs.len() as f64 - mm);
             for &qi in qs {
                 let qi = qi as usize;
-                let (qn, rq) = (&mut qn_pre[qi * (k + 1)..(qi + 1) * (k + 1)], &mut rq_pre[qi * (k + 1)..(qi + 1) * (k + 1)]);
+                let (mut qn, mut rq) = (0.0f64, 0.0f64);
                 for (j, ((&v, &mm), &a)) in row(qi).iter().zip(&mu).zip(centre.iter()).enumerate() {
-                    qn[j + 1] = qn[j] + ((v - mm) as f32 as f64).powi(2);
-                    rq[j + 1] = rq[j] + (v - mm - a) * (v - mm - a);
+                    qn += ((v - mm) as f32 as f64).powi(2);
+                    rq += (v - mm - a) * (v - mm - a);
+                    if (j + 1) % PREFIX_STRIDE == 0 {
+                        qn_pre[qi * nb + (j + 1) / PREFIX_STRIDE] = qn;
+                        rq_pre[qi * nb + (j + 1) / PREFIX_STRIDE] = rq;
+                    }
                 }
             }
         }
         Some(PreparedQueries { k, mu, qf, qr, cq, qn_pre, rq_pre })
+    }
+
+    /// ||q32||^2 of query i over its first d coordinates (see `qn_pre`).
+    fn qn(&self, i: usize, d: usize) -> f64 {
+        let b = d / PREFIX_STRIDE;
+        let mut s = self.qn_pre[i * (self.k / PREFIX_STRIDE + 1) + b];
+        for j in b * PREFIX_STRIDE..d {
+            s += ((self.qr[i * self.k + j] - self.mu[j]) as f32 as f64).powi(2);
+        }
+        s
+    }
+
+    /// Squared distance of query i (in query cluster ci) to the cluster's centre over the first
+    /// d coordinates (see `rq_pre`).
+    fn rq2(&self, i: usize, ci: usize, d: usize) -> f64 {
+        let b = d / PREFIX_STRIDE;
+        let mut s = self.rq_pre[i * (self.k / PREFIX_STRIDE + 1) + b];
+        for j in b * PREFIX_STRIDE..d {
+            let t = self.qr[i * self.k + j] - self.mu[j] - self.cq[ci * self.k + j];
+            s += t * t;
+        }
+        s
     }
 
     fn nrows(&self) -> usize {
@@ -537,10 +568,9 @@ impl ClusterIndex {
                 // ||q32||^2 (f64 sums of the f32-rounded centred coordinates, as the data's), the
                 // query cluster's centre (centred like the data) and ||q - cq|| for each query, in
                 // f64: the first d coordinates of the tables prepared once.
-                let pre = |t: &[f64], qi: u32| t[qi as usize * (qp.k + 1) + d];
-                let qn: Vec<f64> = qs.iter().map(|&qi| pre(&qp.qn_pre, qi)).collect();
+                let qn: Vec<f64> = qs.iter().map(|&qi| qp.qn(qi as usize, d)).collect();
                 let cq = &qp.cq[ci * qp.k..ci * qp.k + d];
-                let rq: Vec<f64> = qs.iter().map(|&qi| pre(&qp.rq_pre, qi).sqrt() * (1.0 + 1e-10)).collect();
+                let rq: Vec<f64> = qs.iter().map(|&qi| qp.rq2(qi as usize, ci, d).sqrt() * (1.0 + 1e-10)).collect();
                 // ||cq - c_p|| for every leaf (f64 from the f32 centres: p x d, no GEMM needed).
                 let mut dcp = vec![0.0f64; p];
                 for (k, &a) in cq.iter().enumerate() {
@@ -744,15 +774,15 @@ mod tests {
         let qp = PreparedQueries::new(q.as_ref(), &qcl).expect("finite");
         let mu = col_means(q.as_ref());
         for (ci, qs) in qcl.iter().enumerate() {
-            for d in [0usize, 1, 5, k] {
+            for d in [0usize, 1, 5, 8, 9, k] {
                 let cq: Vec<f64> = (0..d).map(|j| qs.iter().map(|&i| q[(i as usize, j)]).sum::<f64>() / qs.len() as f64 - mu[j]).collect();
                 assert_eq!(&qp.cq[ci * k..ci * k + d], &cq[..], "cluster {ci}, d {d}");
                 for &i in qs {
                     let i = i as usize;
                     let qn: f64 = (0..d).map(|j| ((q[(i, j)] - mu[j]) as f32 as f64).powi(2)).sum();
                     let rq: f64 = (0..d).map(|j| (q[(i, j)] - mu[j] - cq[j]) * (q[(i, j)] - mu[j] - cq[j])).sum();
-                    assert_eq!(qp.qn_pre[i * (k + 1) + d], qn, "query {i}, d {d}");
-                    assert_eq!(qp.rq_pre[i * (k + 1) + d], rq, "query {i}, d {d}");
+                    assert_eq!(qp.qn(i, d), qn, "query {i}, d {d}");
+                    assert_eq!(qp.rq2(i, ci, d), rq, "query {i}, d {d}");
                 }
             }
         }
