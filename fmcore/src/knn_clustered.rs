@@ -292,6 +292,11 @@ pub fn clusters(pts: MatRef<'_, f32>, leaf: usize) -> Vec<Vec<u32>> {
 pub struct ClusterIndex {
     data: Vec<Vec<u32>>,
     queries: Vec<Vec<u32>>,
+    /// The data rows in cluster order, and where each data / query cluster starts in that order
+    /// (with the totals at the end).
+    data_order: Vec<u32>,
+    data_off: Vec<usize>,
+    query_off: Vec<usize>,
     basis: Option<PreparedQueries>,
 }
 
@@ -370,26 +375,24 @@ impl PreparedQueries {
         Some(PreparedQueries { k, mu, qf, qr, cq, qn_pre, rq_pre })
     }
 
+    /// `table`'s sum for query i over its first d coordinates: the stored prefix at the last
+    /// multiple of PREFIX_STRIDE, then the remaining terms `term(j)` in coordinate order.
+    fn prefix_sum(&self, table: &[f64], i: usize, d: usize, term: impl Fn(usize) -> f64) -> f64 {
+        let b = d / PREFIX_STRIDE;
+        (b * PREFIX_STRIDE..d).fold(table[i * (self.k / PREFIX_STRIDE + 1) + b], |s, j| s + term(j))
+    }
+
     /// ||q32||^2 of query i over its first d coordinates (see `qn_pre`).
     fn qn(&self, i: usize, d: usize) -> f64 {
-        let b = d / PREFIX_STRIDE;
-        let mut s = self.qn_pre[i * (self.k / PREFIX_STRIDE + 1) + b];
-        for j in b * PREFIX_STRIDE..d {
-            s += ((self.qr[i * self.k + j] - self.mu[j]) as f32 as f64).powi(2);
-        }
-        s
+        let q = self.row(i, d);
+        self.prefix_sum(&self.qn_pre, i, d, |j| ((q[j] - self.mu[j]) as f32 as f64).powi(2))
     }
 
     /// Squared distance of query i (in query cluster ci) to the cluster's centre over the first
     /// d coordinates (see `rq_pre`).
     fn rq2(&self, i: usize, ci: usize, d: usize) -> f64 {
-        let b = d / PREFIX_STRIDE;
-        let mut s = self.rq_pre[i * (self.k / PREFIX_STRIDE + 1) + b];
-        for j in b * PREFIX_STRIDE..d {
-            let t = self.qr[i * self.k + j] - self.mu[j] - self.cq[ci * self.k + j];
-            s += t * t;
-        }
-        s
+        let (q, c) = (self.row(i, d), &self.cq[ci * self.k..ci * self.k + d]);
+        self.prefix_sum(&self.rq_pre, i, d, |j| (q[j] - self.mu[j] - c[j]) * (q[j] - self.mu[j] - c[j]))
     }
 
     fn nrows(&self) -> usize {
@@ -434,11 +437,12 @@ impl ClusterIndex {
         let x32 = centred_f32(data, &col_means(data));
         let q32 = centred_f32(queries, &col_means(queries));
         let (data, queries) = rayon::join(|| clusters(x32.as_ref(), LEAF), || clusters(q32.as_ref(), QUERY_LEAF));
-        ClusterIndex { data, queries, basis: None }
+        let (data_order, data_off, query_off) = (data.concat(), offsets(&data), offsets(&queries));
+        ClusterIndex { data, queries, data_order, data_off, query_off, basis: None }
     }
 
     fn fits(&self, n: usize, m: usize) -> bool {
-        self.data.iter().map(|c| c.len()).sum::<usize>() == n && self.queries.iter().map(|c| c.len()).sum::<usize>() == m
+        self.data_off.last() == Some(&n) && self.query_off.last() == Some(&m)
     }
 
     /// Exact nearest data row for every query row (module docs); `data` and `queries` must have
@@ -493,8 +497,7 @@ impl ClusterIndex {
         let mu = &qp.mu[..d];
         let dcl = &self.data;
         let p = dcl.len();
-        let order: Vec<u32> = dcl.concat();
-        let off = offsets(dcl);
+        let (order, off) = (&self.data_order, &self.data_off);
         let dd = d + 1;
         // Data in cluster order, row-major and augmented for the scores: xs row t =
         // [||x32||^2, x32] for x = data row order[t] minus mu. Each cluster's rows are contiguous,
@@ -555,7 +558,7 @@ impl ClusterIndex {
         let rad: Vec<f64> = stats.iter().map(|s| s.radius).collect();
         let r = stats.iter().map(|s| s.max_norm2).fold(cmax, f64::max).sqrt();
         let xrow = |j: usize| &xr[j * d..(j + 1) * d];
-        let qoff = offsets(&self.queries);
+        let qoff = &self.query_off;
 
         let parts: Vec<Vec<(u32, usize)>> = self
             .queries
