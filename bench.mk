@@ -9,11 +9,16 @@
 # DATASET  faust_r_5k | tosca_r_5k_isometric | tosca_r_5k_nonisometric | faust_6890
 # PAIRS    number of pairs, evenly spread over the dataset's list (scripts/bench_pairs.py); all
 # PYFM     1: also run scripts/pyfm_pipeline.py (BLAS pinned and unpinned) on the same pairs
+# WALL     1: also time each pair end to end by the wall clock, as a user runs it: the whole pair
+#          pipeline from the raw meshes in a fresh folder, `make -j2` over these same rules
+#          (pair/A__B/wall.time, map evaluated in pair/A__B/wall_report.json)
+# PIPE_SOLVE 1: fm-solve | fm-zoomout as one rule (set by the wall-clock run)
 #
 # Layout: shape/X.{L.npz,S.npz,wks.npy} (+ .time each: seconds of that stage for shape X),
 # pair/A__B/{C0.npy,C.npy,p2p.npy,report.json} (+ solve/zoomout/eval .time; p2p.npy comes out of
 # fm-zoomout --p2p-out, so its time is in zoomout.time),
-# pair/A__B/pyfm_{p2p.npy,pinned.json,unpinned.json,report.json}, summary.{md,json}, curves.png.
+# pair/A__B/pyfm_{p2p.npy,pinned.json,unpinned.json,report.json}, summary.{md,json}, curves.png;
+# pair/A__B/wall/ (the wall-clock run's own tree), wall.time, wall_report.json.
 # Shape 1 = A (first column of the pair list), shape 2 = B; p2p.npy is p2p_21 (B -> A), the
 # error is measured on A.
 
@@ -27,6 +32,13 @@ K_FINAL ?= 100
 # Orientation term of fm-solve / pyFM fit: 1 = fm-solve's default when the meshes are known (and
 # pyFM README's recommendation); W_ORIENT=0 gives pyFM fit's default energy.
 W_ORIENT ?= 1
+WALL ?= 1
+# Threads of the per-shape tools (empty: all cores). The wall-clock run sets 1: its two shapes'
+# chains (laplace, eigs, wks) then run side by side, one core each, which beats one shape after
+# the other on two threads (FAUST_r: 0.21 s against 0.36 s for both chains; a single 5k mesh gains
+# little from the second core, two meshes gain almost 2x).
+SHAPE_THREADS ?=
+shape_threads = $(if $(SHAPE_THREADS),--threads $(SHAPE_THREADS))
 BENCH_BIN ?= $(BIN)
 # Output root (e.g. BENCH_OUT=out/bench-orient for a run with other parameters: the rules do not
 # track parameters, so use another root or remove the folder when changing them).
@@ -34,6 +46,10 @@ BENCH_OUT ?= out/bench
 BD := $(BENCH_OUT)/$(DATASET)
 DD := $(SHARED)/$(DATASET)
 TIMED := scripts/timed.sh
+# $(call stage_time,FILE) CMD: CMD timed into FILE. STAGE_TIMES=0 (the wall-clock run) runs CMD
+# bare: the wrapper's shell, date and awk processes cost about 10 ms per stage.
+STAGE_TIMES ?= 1
+stage_time = $(if $(filter 1,$(STAGE_TIMES)),$(TIMED) $(1))
 PYFM_ENV := env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE
 
 # The pair list is computed only when a bench goal is asked for.
@@ -52,10 +68,10 @@ else
 gt_args = $(DD)/corres/$(call pair_first,$(1)).vts $(DD)/corres/$(call pair_second,$(1)).vts
 endif
 
-BENCH_REPORTS := $(foreach p,$(BENCH_PAIRS),$(BD)/pair/$(p)/report.json)
-ifeq ($(PYFM),1)
-BENCH_REPORTS += $(foreach p,$(BENCH_PAIRS),$(BD)/pair/$(p)/pyfm_report.json)
-endif
+# Pair by pair (at -j1 make builds them in this order): ours, pyFM's and the wall-clock run of a
+# pair close together in time, so that drifts of the machine's speed hit all three alike.
+BENCH_REPORTS := $(foreach p,$(BENCH_PAIRS),$(BD)/pair/$(p)/report.json $(if $(filter 1,$(PYFM)),$(BD)/pair/$(p)/pyfm_report.json) \
+    $(if $(filter 1,$(WALL)),$(BD)/pair/$(p)/wall_report.json))
 
 # Keep every intermediate (the chain of pattern rules would otherwise delete them). .PRECIOUS
 # takes the target patterns of the rules themselves: a broader pattern such as $(BD)/pair/%
@@ -63,7 +79,7 @@ endif
 # per-pair reports secondary too, and a missing report is then never built when summary.md
 # exists (e.g. a second run with more PAIRS).
 .PRECIOUS: $(BD)/shape/%.L.npz $(BD)/shape/%.S.npz $(BD)/shape/%.wks.npy \
-    $(BD)/pair/%/C0.npy $(BD)/pair/%/C.npy $(BD)/pair/%/p2p.npy $(BD)/pair/%/pyfm_p2p.npy
+    $(BD)/pair/%/C0.npy $(BD)/pair/%/C.npy $(BD)/pair/%/p2p.npy $(BD)/pair/%/pyfm_p2p.npy $(BD)/pair/%/wall.time
 .DELETE_ON_ERROR:
 
 .PHONY: bench bench-pairs
@@ -71,7 +87,7 @@ bench: build
 ifeq ($(strip $(BENCH_PAIRS)),)
 	@echo "bench: no pairs for DATASET=$(DATASET) (is $(DD) present?); skipped"
 else
-	@$(MAKE) --no-print-directory bench-pairs DATASET=$(DATASET) PAIRS=$(PAIRS) PYFM=$(PYFM)
+	@$(MAKE) --no-print-directory bench-pairs DATASET=$(DATASET) PAIRS=$(PAIRS) PYFM=$(PYFM) WALL=$(WALL)
 	@cat $(BD)/summary.md
 endif
 
@@ -84,27 +100,55 @@ $(BD)/summary.md: $(BENCH_REPORTS) scripts/bench_summary.py
 # Per-shape stages (shared by all pairs of that shape).
 $(BD)/shape/%.L.npz: $(DD)/%.off
 	@mkdir -p $(@D)
-	$(TIMED) $@.time $(BENCH_BIN)/fm-laplace -q $< -o $@
+	$(call stage_time,$@.time) $(BENCH_BIN)/fm-laplace -q $(shape_threads) $< -o $@
 $(BD)/shape/%.S.npz: $(BD)/shape/%.L.npz
-	$(TIMED) $@.time $(BENCH_BIN)/fm-eigs -q $< -k $(K_EIGS) -o $@
+	$(call stage_time,$@.time) $(BENCH_BIN)/fm-eigs -q $(shape_threads) $< -k $(K_EIGS) -o $@
 $(BD)/shape/%.wks.npy: $(BD)/shape/%.S.npz
-	$(TIMED) $@.time $(BENCH_BIN)/fm-descriptors -q $< --kind wks -n $(N_DESCR) --k $(K_EIGS) -o $@
+	$(call stage_time,$@.time) $(BENCH_BIN)/fm-descriptors -q $(shape_threads) $< --kind wks -n $(N_DESCR) --k $(K_EIGS) -o $@
 
 .SECONDEXPANSION:
 # Per-pair stages; the stem is A__B.
+ifeq ($(PIPE_SOLVE),1)
+# The pair's two stages as the README's pipe, fm-solve | fm-zoomout (C0.npy kept by tee):
+# fm-zoomout reads the spectra and builds its search index while fm-solve computes C0. One
+# time for both, in solve+zoomout.time (used by the wall-clock run).
+$(BD)/pair/%/C0.npy $(BD)/pair/%/C.npy $(BD)/pair/%/p2p.npy &: \
+        $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz \
+        $(BD)/shape/$$(call pair_first,$$*).wks.npy $(BD)/shape/$$(call pair_second,$$*).wks.npy
+	@mkdir -p $(@D)
+	$(call stage_time,$(@D)/solve+zoomout.time) bash -o pipefail -c ' \
+	    $(BENCH_BIN)/fm-solve -q $(word 1,$^) $(word 2,$^) --descr1 $(word 3,$^) --descr2 $(word 4,$^) -k $(K_SOLVE) \
+	        --w-orient $(W_ORIENT) | tee $(@D)/C0.npy | $(BENCH_BIN)/fm-zoomout -q $(word 1,$^) $(word 2,$^) - \
+	        --k-final $(K_FINAL) -o $(@D)/C.npy --p2p-out $(@D)/p2p.npy'
+else
 $(BD)/pair/%/C0.npy: $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz \
                      $(BD)/shape/$$(call pair_first,$$*).wks.npy $(BD)/shape/$$(call pair_second,$$*).wks.npy
 	@mkdir -p $(@D)
-	$(TIMED) $(@D)/solve.time $(BENCH_BIN)/fm-solve -q $(word 1,$^) $(word 2,$^) --descr1 $(word 3,$^) --descr2 $(word 4,$^) \
+	$(call stage_time,$(@D)/solve.time) $(BENCH_BIN)/fm-solve -q $(word 1,$^) $(word 2,$^) --descr1 $(word 3,$^) --descr2 $(word 4,$^) \
 	    -k $(K_SOLVE) --w-orient $(W_ORIENT) -o $@
 # ZoomOut writes the point map of its final C too (--p2p-out, the exact map fm-p2p would give,
 # searched with ZoomOut's own index): one rule with both targets, timed as the zoomout stage.
 $(BD)/pair/%/C.npy $(BD)/pair/%/p2p.npy: $(BD)/pair/%/C0.npy $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz
-	$(TIMED) $(@D)/zoomout.time $(BENCH_BIN)/fm-zoomout -q $(word 2,$^) $(word 3,$^) $< --k-final $(K_FINAL) \
+	$(call stage_time,$(@D)/zoomout.time) $(BENCH_BIN)/fm-zoomout -q $(word 2,$^) $(word 3,$^) $< --k-final $(K_FINAL) \
 	    -o $(@D)/C.npy --p2p-out $(@D)/p2p.npy
+endif
 $(BD)/pair/%/report.json: $(BD)/pair/%/p2p.npy
 	$(TIMED) $(@D)/eval.time $(BENCH_BIN)/fm-eval -q $(DD)/$(call pair_first,$*).off $< --gt $(call gt_args,$*) \
 	    --label fmtools -o $@
+
+# End to end by the wall clock: the pair's p2p built from the raw meshes in a fresh tree by a
+# sub-make over these same rules with -j2, the per-shape tools on one thread each and solve and
+# zoomout as a pipe (make's own start-up included), then evaluated. Run the
+# bench itself at -j1, or this clock measures other jobs too.
+$(BD)/pair/%/wall.time: $(DD)/$$(call pair_first,$$*).off $(DD)/$$(call pair_second,$$*).off
+	@mkdir -p $(@D)
+	rm -rf $(@D)/wall
+	$(TIMED) $@ $(MAKE) -s --no-print-directory -j2 -f $(firstword $(MAKEFILE_LIST)) BENCH_OUT=$(@D)/wall DATASET=$(DATASET) \
+	    SHARED=$(SHARED) BENCH_BIN=$(BENCH_BIN) SHAPE_THREADS=1 PIPE_SOLVE=1 STAGE_TIMES=0 K_EIGS=$(K_EIGS) N_DESCR=$(N_DESCR) K_SOLVE=$(K_SOLVE) \
+	    K_FINAL=$(K_FINAL) W_ORIENT=$(W_ORIENT) $(@D)/wall/$(DATASET)/pair/$*/p2p.npy
+$(BD)/pair/%/wall_report.json: $(BD)/pair/%/wall.time
+	$(BENCH_BIN)/fm-eval -q $(DD)/$(call pair_first,$*).off $(@D)/wall/$(DATASET)/pair/$*/p2p.npy --gt $(call gt_args,$*) \
+	    --label "fmtools (make -j2)" -o $@
 
 # pyFM on the same pair and parameters: pinned BLAS, then unpinned (which writes the map).
 $(BD)/pair/%/pyfm_p2p.npy: $(DD)/$$(call pair_first,$$*).off $(DD)/$$(call pair_second,$$*).off scripts/pyfm_pipeline.py

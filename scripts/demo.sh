@@ -7,7 +7,10 @@
 #   -> fm-zoomout (to K_FINAL=100, step 1; --p2p-out writes p2p_21 of the final map, the map
 #   fm-p2p would give, searched with ZoomOut's own index)
 #   -> fm-eval (geodesic error on shape 1 against the .vts ground truth).
-# Prints the time of each stage and the mean geodesic error (x100). Needs only the repo.
+# The two shapes' per-shape chains (laplace, eigs, wks) run side by side, one thread each (as
+# `make -j2` runs them in `make bench`): on 2 cores that beats one shape after the other on two
+# threads. Prints the time of each stage, the wall-clock time of the whole pipeline and the mean
+# geodesic error (x100). Needs only the repo.
 # Environment: OUT (output folder, default out/demo), BIN (default target/release), K_EIGS,
 # N_DESCR, K_SOLVE, K_FINAL, W_ORIENT.
 set -euo pipefail
@@ -31,39 +34,64 @@ done
 mkdir -p "$OUT"
 rm -f "$OUT"/*.time
 
-run() { # run STAGE CMD...: time CMD into $OUT/STAGE.N.time (N counts calls of the same stage)
-    local stage=$1 k=0
-    shift
-    while [ -e "$OUT/$stage.$k.time" ]; do k=$((k + 1)); done
-    "$T" "$OUT/$stage.$k.time" "$@"
+run() { # run STAGE TAG CMD...: CMD, its start and end times (bash's clock, no extra process) in $OUT/STAGE.TAG.time
+    local stage=$1 tag=$2 t0
+    shift 2
+    t0=$EPOCHREALTIME
+    "$@"
+    echo "$t0 $EPOCHREALTIME" >"$OUT/$stage.$tag.time"
+}
+shape_chain() { # the per-shape stages of shape $1, on one thread
+    local s=$1
+    run laplace "$s" "$BIN/fm-laplace" -q --threads 1 "$D/$s.off" -o "$OUT/$s.L.npz"
+    run eigs "$s" "$BIN/fm-eigs" -q --threads 1 "$OUT/$s.L.npz" -k "$K_EIGS" -o "$OUT/$s.S.npz"
+    run wks "$s" "$BIN/fm-descriptors" -q --threads 1 "$OUT/$s.S.npz" --kind wks -n "$N_DESCR" --k "$K_EIGS" -o "$OUT/$s.wks.npy"
 }
 
-for s in $A $B; do run laplace "$BIN/fm-laplace" -q "$D/$s.off" -o "$OUT/$s.L.npz"; done
-for s in $A $B; do run eigs "$BIN/fm-eigs" -q "$OUT/$s.L.npz" -k "$K_EIGS" -o "$OUT/$s.S.npz"; done
-for s in $A $B; do run wks "$BIN/fm-descriptors" -q "$OUT/$s.S.npz" --kind wks -n "$N_DESCR" --k "$K_EIGS" -o "$OUT/$s.wks.npy"; done
-run solve "$BIN/fm-solve" -q "$OUT/$A.S.npz" "$OUT/$B.S.npz" --descr1 "$OUT/$A.wks.npy" --descr2 "$OUT/$B.wks.npy" \
-    -k "$K_SOLVE" --w-orient "$W_ORIENT" -o "$OUT/C12_$K_SOLVE.npy"
-run zoomout "$BIN/fm-zoomout" -q "$OUT/$A.S.npz" "$OUT/$B.S.npz" "$OUT/C12_$K_SOLVE.npy" --k-final "$K_FINAL" \
-    -o "$OUT/C12.npy" --p2p-out "$OUT/p2p_21.npy"
-run eval "$BIN/fm-eval" -q "$D/$A.off" "$OUT/p2p_21.npy" --gt "$D/corres/$A.vts" "$D/corres/$B.vts" \
+t0=$EPOCHREALTIME
+shape_chain $A &
+pid_a=$!
+shape_chain $B &
+pid_b=$!
+wait $pid_a || { echo "demo: the per-shape stages of $A failed" >&2; exit 1; }
+wait $pid_b || { echo "demo: the per-shape stages of $B failed" >&2; exit 1; }
+# fm-solve | fm-zoomout, the README's pipe (C12_50.npy kept by tee): fm-zoomout reads the spectra
+# and builds its search index while fm-solve computes C12.
+run solve+zoomout pair bash -o pipefail -c '"$1/fm-solve" -q "$2" "$3" --descr1 "$4" --descr2 "$5" -k "$6" --w-orient "$7" \
+    | tee "$8" | "$1/fm-zoomout" -q "$2" "$3" - --k-final "$9" -o "${10}" --p2p-out "${11}"' solve_zoomout \
+    "$BIN" "$OUT/$A.S.npz" "$OUT/$B.S.npz" "$OUT/$A.wks.npy" "$OUT/$B.wks.npy" "$K_SOLVE" "$W_ORIENT" "$OUT/C12_$K_SOLVE.npy" \
+    "$K_FINAL" "$OUT/C12.npy" "$OUT/p2p_21.npy"
+t1=$EPOCHREALTIME
+echo "$t0 $t1" >"$OUT/pipeline_wall.time"
+run eval pair "$BIN/fm-eval" -q "$D/$A.off" "$OUT/p2p_21.npy" --gt "$D/corres/$A.vts" "$D/corres/$B.vts" \
     --label "fmtools $A<-$B" -o "$OUT/report.json" --plot "$OUT/curve.png"
 
 python3 - "$OUT" "$K_EIGS" "$N_DESCR" "$K_SOLVE" "$K_FINAL" "$W_ORIENT" <<'PY'
 import glob, json, os, sys
 out = sys.argv[1]
 ke, nd, ks, kf, wo = sys.argv[2:7]
-stages = ["laplace", "eigs", "wks", "solve", "zoomout", "eval"]
-t = {s: sum(float(open(f).read()) for f in glob.glob(os.path.join(out, s + ".*.time"))) for s in stages}
+stages = ["laplace", "eigs", "wks", "solve+zoomout", "eval"]
+
+
+def seconds(f):
+    a, b = open(f).read().split()
+    return float(b) - float(a)
+
+
+t = {s: sum(seconds(f) for f in glob.glob(os.path.join(out, s + ".*.time"))) for s in stages}
 rep = json.load(open(os.path.join(out, "report.json")))
 print(f"fmtools demo: data/faust_r tr_reg_000 (shape 1) <- tr_reg_001 (shape 2), {rep['n_pairs']} ground-truth pairs")
 print(f"  parameters: {ke} eigenpairs, {nd} WKS, solve k={ks} (w_orient {wo}), ZoomOut {ks} -> {kf} step 1")
 print(f"  (pyFM: preprocess(n_descr={nd}, k_process={ke}, k_descr={ke}); fit(K=({ks},{ks}), w_orient={wo}); zoomout_refine(nit={int(kf) - int(ks)}, step=1))")
+note = {"laplace": "sum over both shapes, side by side", "eigs": "sum over both shapes, side by side",
+        "wks": "sum over both shapes, side by side", "solve+zoomout": "fm-solve | fm-zoomout --p2p-out, p2p_21 included"}
 for s in stages:
-    print(f"  {s:<8} {t[s]:8.3f} s" + ("   (with p2p_21: fm-zoomout --p2p-out)" if s == "zoomout" else ""))
+    print(f"  {s:<13} {t[s]:8.3f} s" + (f"   ({note[s]})" if s in note else ""))
 pipe = sum(t[s] for s in stages if s != "eval")
-print(f"  {'pipeline':<8} {pipe:8.3f} s   (laplace .. zoomout and p2p, both shapes)")
+wall = seconds(os.path.join(out, "pipeline_wall.time"))
+print(f"  {'pipeline':<13} {wall:8.3f} s   wall clock, laplace .. zoomout and p2p ({pipe:.3f} s of stages one after the other)")
 print(f"  mean geodesic error x100: {100 * rep['mean']:.3f}   (median {100 * rep['median']:.3f})")
-json.dump({"times": t, "pipeline": pipe, "mean": rep["mean"], "median": rep["median"]},
+json.dump({"times": t, "pipeline": pipe, "pipeline_wall": wall, "mean": rep["mean"], "median": rep["median"]},
           open(os.path.join(out, "demo.json"), "w"), indent=1)
 print(f"  outputs in {out}/ (report.json, curve.png)")
 PY

@@ -119,6 +119,32 @@ pub fn zoomout(
     step: usize,
     on_iter: &mut dyn FnMut(usize, usize),
 ) -> Result<Refined> {
+    let index = zoomout_index(phi1, phi2, k_final);
+    zoomout_indexed(c12, phi1, phi2, mass2, k_final, step, index, on_iter)
+}
+
+/// The search index of a ZoomOut to `k_final` (clusters of the first `k_final` columns of both
+/// bases, the query side prepared; None when the point sets are too small for one to pay). It
+/// does not depend on C12: fm-zoomout builds it before reading C12, so that in a pipe
+/// (`fm-solve ... | fm-zoomout ... -`) this work overlaps the upstream's. Any index gives the
+/// same (exact) maps; this one is what [`zoomout`] uses.
+pub fn zoomout_index(phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, k_final: usize) -> Option<ClusterIndex> {
+    let (d1, d2) = (k_final.min(phi1.ncols()), k_final.min(phi2.ncols()));
+    ClusterIndex::for_refinement(phi1.subcols(0, d1), phi2.subcols(0, d2))
+}
+
+/// [`zoomout`] with a given search index (from [`zoomout_index`] on the same bases).
+#[allow(clippy::too_many_arguments)]
+pub fn zoomout_indexed(
+    c12: MatRef<'_, f64>,
+    phi1: MatRef<'_, f64>,
+    phi2: MatRef<'_, f64>,
+    mass2: &[f64],
+    k_final: usize,
+    step: usize,
+    index: Option<ClusterIndex>,
+    on_iter: &mut dyn FnMut(usize, usize),
+) -> Result<Refined> {
     let (k2, k1) = c12.shape();
     if step == 0 {
         return Err(FmError::usage("--step must be at least 1"));
@@ -137,7 +163,6 @@ pub fn zoomout(
     let mut cur = c12.to_owned();
     let mut it = 0;
     // Clusters of the final bases serve every iteration (see knn_clustered).
-    let index = if grow > 0 { ClusterIndex::for_refinement(phi1.subcols(0, k1 + grow), phi2.subcols(0, k2 + grow)) } else { None };
     let mut prev: Option<Vec<usize>> = None;
     while cur.nrows().max(cur.ncols()) < k_final {
         let (c2, c1) = cur.shape();
@@ -208,6 +233,27 @@ mod tests {
         let r = icp(c.as_ref(), phi.as_ref(), phi.as_ref(), &m, IcpOptions { iters: 0, ..Default::default() }, &mut |_| {}).unwrap();
         assert_eq!(r.iterations, 1);
         assert!(zoomout(c.as_ref(), phi.as_ref(), phi.as_ref(), &m, 21, 1, &mut |_, _| {}).is_err());
+    }
+
+    #[test]
+    fn zoomout_index_built_before_the_map_is_known_changes_nothing() {
+        // fm-zoomout clusters the first k_final columns of both bases before it reads C12. With a
+        // non-square C12 the loop then uses fewer columns of one basis than the index holds; the
+        // maps must still be exactly those of the brute-force search (no index) and of zoomout().
+        let n = 3000; // above knn_clustered::MIN_POINTS, so an index is really built
+        let (phi1, _) = crate::p2p::tests_support::toy_basis(n, 24, 7);
+        let (phi2, m2) = crate::p2p::tests_support::toy_basis(n, 24, 8);
+        let c = Mat::from_fn(12, 10, |i, j| if i == j { 1.0 } else { 0.05 * ((i * 3 + j * 5) % 7) as f64 - 0.15 });
+        let run = |ix: Option<ClusterIndex>| zoomout_indexed(c.as_ref(), phi1.as_ref(), phi2.as_ref(), &m2, 20, 2, ix, &mut |_, _| {}).unwrap();
+        let ix = zoomout_index(phi1.as_ref(), phi2.as_ref(), 20);
+        assert!(ix.is_some());
+        let (pre, brute) = (run(ix), run(None));
+        let own = zoomout(c.as_ref(), phi1.as_ref(), phi2.as_ref(), &m2, 20, 2, &mut |_, _| {}).unwrap();
+        assert_eq!(pre.c12.shape(), (20, 18));
+        for r in [&brute, &own] {
+            assert_eq!(pre.last_p2p, r.last_p2p);
+            assert_eq!(max_abs_diff(pre.c12.as_ref(), r.c12.as_ref()), 0.0);
+        }
     }
 }
 

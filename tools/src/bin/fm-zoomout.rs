@@ -22,7 +22,9 @@ i.e. K x K for a square input.",
 fm-zoomout s1.npz s2.npz C12_20.npy --k-final 100 -o C12_100.npy --p2p-out p2p_21.npy\n  \
 fm-solve ... | fm-zoomout s1.npz s2.npz - --k-final 100 --step 5 -o C12.npy\n\n\
 S1/S2 are fm-eigs spectra (.npz: evals, evecs (n, k), mass (n,)) with at least K eigenpairs. \
-C12 is (k2, k1) .npy or text. Outputs: C12 .npy; p2p_21 (n2,) int64 .npy (0-based), the map of the final C12."
+C12 is (k2, k1) .npy or text. Outputs: C12 .npy; p2p_21 (n2,) int64 .npy (0-based), the map of the final C12.\n\n\
+The spectra are read and the search index built before C12 is read: in a pipe from fm-solve that \
+work overlaps the solve."
 )]
 struct Args {
     /// Source spectrum (fm-eigs .npz), or `-`.
@@ -57,9 +59,12 @@ fn body(a: &Args) -> Result<()> {
     let out = a.output.as_deref();
     check_refined_outputs(out, a.p2p_out.as_deref())?;
     let (s1, s2) = read_spectra_pair(&a.s1, &a.s2, &a.c12)?;
+    // The search index needs only the spectra: built before C12 is read, it overlaps the
+    // upstream's work when C12 comes down a pipe.
+    let index = refine::zoomout_index(s1.evecs.as_ref(), s2.evecs.as_ref(), a.k_final);
     let c = read_fmap_for(&a.c12, &s1, &s2)?;
     let prog = Progress::new(TOOL, a.common.quiet);
-    let r = refine::zoomout(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, a.k_final, a.step, &mut |it, k| {
+    let r = refine::zoomout_indexed(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, a.k_final, a.step, index, &mut |it, k| {
         prog.update(&format!("iteration {it}, size {k}"))
     })
     .map_err(|e| if e.kind == fmcore::error::ErrorKind::Input { e.context("--k-final") } else { e })?;
