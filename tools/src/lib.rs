@@ -10,12 +10,7 @@ use faer::{Mat, MatRef};
 use std::io::{IsTerminal, Read, Write};
 use std::path::Path;
 
-pub mod alloc;
 pub mod plot;
-
-/// Every tool allocates its large arrays on transparent huge pages (see [`alloc`]).
-#[global_allocator]
-static GLOBAL: alloc::HugePageAlloc = alloc::HugePageAlloc;
 
 /// Options every tool takes.
 #[derive(clap::Args, Debug, Clone)]
