@@ -97,28 +97,32 @@ fn mark_survivors_body(base: f64, ub: f64, s32: &[f32], rad: &[f64], keep: &mut 
 
 knn::widest_simd!(mark_survivors, mark_survivors_body, (base: f64, ub: f64, s32: &[f32], rad: &[f64], keep: &mut [u8]));
 
-/// keep[j] |= (v[j] <= t).
-#[inline(always)]
-fn mark_at_most_body(t: f64, v: &[f64], keep: &mut [u8]) {
-    let v = &v[..keep.len()];
-    for j in 0..keep.len() {
-        keep[j] |= (v[j] <= t) as u8;
+/// Lower bounds on the distances between the query cluster centres `cq` (rows, f64) and the leaf
+/// centres (`cf` (leaves, d + 1) column-major, columns 1.. the f32-rounded centres), row-major
+/// (query clusters, leaves): one f64 GEMM for d2 = |a|^2 + |b|^2 - 2 a.b, less the rounding bound
+/// of that expansion, which holds for any summation order: each of the three sums is within
+/// gamma_d (|a|^2 + |b|^2) of its value (|a.b| <= (|a|^2 + |b|^2) / 2), so the computed d2 is within
+/// (2 gamma_d + 6 eps)(|a|^2 + |b|^2) <= (2 d + 16) eps (|a|^2 + |b|^2), and sqrt rounds
+/// within 1e-10.
+fn centre_distance_bounds(cq: MatRef<'_, f64>, cf: &Mat<f32>) -> Vec<f64> {
+    let (nq, d) = cq.shape();
+    let p = cf.nrows();
+    let cp = Mat::<f64>::from_fn(p, d, |j, k| cf[(j, k + 1)] as f64);
+    let mut g = Mat::<f64>::zeros(nq, p);
+    matmul(g.as_mut(), Accum::Replace, cq, cp.transpose(), 1.0, Par::Seq);
+    let n2 = |m: MatRef<'_, f64>, i: usize| (0..d).map(|k| m[(i, k)] * m[(i, k)]).sum::<f64>();
+    let nq2: Vec<f64> = (0..nq).map(|i| n2(cq, i)).collect();
+    let np2: Vec<f64> = (0..p).map(|j| n2(cp.as_ref(), j)).collect();
+    let tol = (2 * d + 16) as f64 * f64::EPSILON;
+    let mut out = Vec::with_capacity(nq * p);
+    for i in 0..nq {
+        for j in 0..p {
+            let s = nq2[i] + np2[j];
+            out.push((s - 2.0 * g[(i, j)] - tol * s).max(0.0).sqrt() * (1.0 - 1e-10));
+        }
     }
+    out
 }
-
-knn::widest_simd!(mark_at_most, mark_at_most_body, (t: f64, v: &[f64], keep: &mut [u8]));
-
-/// out[j] += (src[j] - a)^2, in f64.
-#[inline(always)]
-fn add_sq_diff_body(a: f64, src: &[f32], out: &mut [f64]) {
-    let src = &src[..out.len()];
-    for j in 0..out.len() {
-        let t = src[j] as f64 - a;
-        out[j] += t * t;
-    }
-}
-
-knn::widest_simd!(add_sq_diff, add_sq_diff_body, (a: f64, src: &[f32], out: &mut [f64]));
 
 /// The rows of `a` minus `mu`, as f32 (n, d).
 fn centred_f32(a: MatRef<'_, f64>, mu: &[f64]) -> Mat<f32> {
@@ -559,6 +563,7 @@ impl ClusterIndex {
         let r = stats.iter().map(|s| s.max_norm2).fold(cmax, f64::max).sqrt();
         let xrow = |j: usize| &xr[j * d..(j + 1) * d];
         let qoff = &self.query_off;
+        let dcp_all = centre_distance_bounds(MatRef::from_row_major_slice_with_stride(&qp.cq, self.queries.len(), d, qp.k), &cf);
 
         let parts: Vec<Vec<(u32, usize)>> = self
             .queries
@@ -572,14 +577,9 @@ impl ClusterIndex {
                 // query cluster's centre (centred like the data) and ||q - cq|| for each query, in
                 // f64: the first d coordinates of the tables prepared once.
                 let qn: Vec<f64> = qs.iter().map(|&qi| qp.qn(qi as usize, d)).collect();
-                let cq = &qp.cq[ci * qp.k..ci * qp.k + d];
                 let rq: Vec<f64> = qs.iter().map(|&qi| qp.rq2(qi as usize, ci, d).sqrt() * (1.0 + 1e-10)).collect();
-                // ||cq - c_p|| for every leaf (f64 from the f32 centres: p x d, no GEMM needed).
-                let mut dcp = vec![0.0f64; p];
-                for (k, &a) in cq.iter().enumerate() {
-                    add_sq_diff(a, cf.col_as_slice(k + 1), &mut dcp);
-                }
-                dcp.iter_mut().for_each(|v| *v = v.sqrt() * (1.0 - 1e-10));
+                // Lower bounds on ||cq - c_p|| for every leaf.
+                let dcp = &dcp_all[ci * p..(ci + 1) * p];
                 // Upper bounds u(q) on the nearest distance: the exact distance to the hint, or else
                 // to the best member of the leaf nearest to the query cluster's centre.
                 let ub: Vec<f64> = qs
@@ -598,14 +598,11 @@ impl ClusterIndex {
                     .collect();
                 // Leaves that may hold the nearest neighbour of some query of the cluster, by the
                 // triangle inequality through the cluster centre: ||q - c_p|| >= ||cq - c_p|| - ||q - cq||,
-                // so leaf p is out for q when ||cq - c_p|| - r_p > u(q) + ||q - cq||. O(1) per query
-                // and leaf (no dot product): it leaves the scored test below a few dozen leaves.
-                let slack: Vec<f64> = dcp.iter().zip(&rad).map(|(&dc, &rp)| dc - rp).collect();
-                let mut near = vec![0u8; p];
-                for (&u, &rqi) in ub.iter().zip(&rq) {
-                    mark_at_most(u + rqi, &slack, &mut near);
-                }
-                let sel: Vec<usize> = (0..p).filter(|&pp| near[pp] != 0).collect();
+                // so leaf p is out for q when ||cq - c_p|| - r_p > u(q) + ||q - cq||, and out for
+                // the whole cluster when that holds for its largest u(q) + ||q - cq||. O(1) per
+                // leaf (no dot product).
+                let reach = ub.iter().zip(&rq).map(|(&u, &rqi)| u + rqi).fold(f64::NEG_INFINITY, f64::max);
+                let sel: Vec<usize> = (0..p).filter(|&pp| dcp[pp] - rad[pp] <= reach).collect();
                 // The survivors' centres and radii, gathered, then the per-query test:
                 // ||q - c_p||^2 >= qn + s32 - margin (s32 the f32 score of the augmented GEMM), and
                 // leaf p survives for q iff (both sides >= 0) qn + s32 - margin <= (u(q) + r_p)^2.
@@ -801,6 +798,30 @@ mod tests {
         let mean = 4000.0 / cl.len() as f64;
         assert!(mean > LEAF as f64 * 0.5 && mean < LEAF as f64 * 2.0, "mean cluster size {mean}");
         assert_eq!(cl, clusters(x.as_ref(), LEAF), "deterministic");
+    }
+
+    #[test]
+    fn centre_distance_bounds_are_tight_lower_bounds() {
+        // Far and near pairs, and exact coincidences (the cancellation case of the expansion):
+        // every bound at most the distance summed directly, and within 1e-6 of it where that is
+        // not tiny against the norms.
+        let d = 60;
+        let x = sheet(40, d, 3, 0.0);
+        let cf = Mat::<f32>::from_fn(30, d + 1, |j, k| if k == 0 { 0.0 } else { (x[(j, k - 1)] * 3.0 + 0.7) as f32 });
+        let cq = Mat::<f64>::from_fn(12, d, |i, k| if i < 4 { cf[(i, k + 1)] as f64 } else { x[(i + 20, k)] * 3.0 + 0.7 + 1e-3 * i as f64 });
+        let b = centre_distance_bounds(cq.as_ref(), &cf);
+        for i in 0..12 {
+            for j in 0..30 {
+                let exact = (0..d).map(|k| (cq[(i, k)] - cf[(j, k + 1)] as f64).powi(2)).sum::<f64>().sqrt();
+                let got = b[i * 30 + j];
+                assert!(got >= 0.0 && got <= exact * (1.0 + 1e-14), "({i}, {j}): {got} > {exact}");
+                if i == j && i < 4 {
+                    assert!(got < 1e-6, "coincident centres: {got}");
+                } else {
+                    assert!(got >= exact * (1.0 - 1e-6) - 1e-6, "({i}, {j}): {got} << {exact}");
+                }
+            }
+        }
     }
 }
 
