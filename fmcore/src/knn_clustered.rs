@@ -24,7 +24,9 @@
 //!   the best member of the cluster nearest to its query cluster's centre. Cluster p can hold the
 //!   nearest neighbour only if ||q - c_p|| - r_p <= u(q). For one cluster of queries (centre c_Q):
 //!   1. the triangle inequality through c_Q, ||q - c_p|| >= ||c_Q - c_p|| - ||q - c_Q||, drops
-//!      most clusters at O(1) per query and cluster (no dot products);
+//!      cluster p for the whole query cluster when ||c_Q - c_p|| - r_p > max_q (u(q) + ||q - c_Q||)
+//!      (the centre-to-centre distances of all query clusters come from one f64 GEMM per search,
+//!      as lower bounds: `centre_distance_bounds`);
 //!   2. the survivors' centres are scored against the queries by one f32 GEMM (the
 //!      augmented-score trick of the brute engine, with its rounding window E):
 //!      ||q - c_p||^2 >= ||q||^2 + s32_p - E, and the test is applied per query;
