@@ -12,7 +12,8 @@
 # WALL     1: also time each pair end to end by the wall clock, as a user runs it: the whole pair
 #          pipeline from the raw meshes in a fresh folder, `make -j2` over these same rules
 #          (pair/A__B/wall.time, map evaluated in pair/A__B/wall_report.json)
-# PIPE_SOLVE 1: fm-solve | fm-zoomout as one rule (set by the wall-clock run)
+# The wall-clock run also sets SHAPE_THREADS=1, PIPE_SOLVE=1 (fm-solve | fm-zoomout as one rule)
+# and STAGE_TIMES=0 (no per-stage timing wrapper); see below.
 #
 # Layout: shape/X.{L.npz,S.npz,wks.npy} (+ .time each: seconds of that stage for shape X),
 # pair/A__B/{C0.npy,C.npy,p2p.npy,report.json} (+ solve/zoomout/eval .time; p2p.npy comes out of
@@ -35,8 +36,8 @@ W_ORIENT ?= 1
 WALL ?= 1
 # Threads of the per-shape tools (empty: all cores). The wall-clock run sets 1: its two shapes'
 # chains (laplace, eigs, wks) then run side by side, one core each, which beats one shape after
-# the other on two threads (FAUST_r: 0.21 s against 0.36 s for both chains; a single 5k mesh gains
-# little from the second core, two meshes gain almost 2x).
+# the other on two threads (FAUST_r, both chains: 0.21-0.28 s against 0.36-0.42 s; a single 5k
+# mesh gains little from the second core).
 SHAPE_THREADS ?=
 shape_threads = $(if $(SHAPE_THREADS),--threads $(SHAPE_THREADS))
 BENCH_BIN ?= $(BIN)
@@ -108,6 +109,10 @@ $(BD)/shape/%.wks.npy: $(BD)/shape/%.S.npz
 
 .SECONDEXPANSION:
 # Per-pair stages; the stem is A__B.
+# The solve and ZoomOut commands, shared by both forms of the pair rules below:
+# $(call solve_cmd,S1,S2,D1,D2) writes C0 to stdout; $(call zoomout_cmd,S1,S2,C0,C,P2P).
+solve_cmd = $(BENCH_BIN)/fm-solve -q $(1) $(2) --descr1 $(3) --descr2 $(4) -k $(K_SOLVE) --w-orient $(W_ORIENT)
+zoomout_cmd = $(BENCH_BIN)/fm-zoomout -q $(1) $(2) $(3) --k-final $(K_FINAL) -o $(4) --p2p-out $(5)
 ifeq ($(PIPE_SOLVE),1)
 # The pair's two stages as the README's pipe, fm-solve | fm-zoomout (C0.npy kept by tee):
 # fm-zoomout reads the spectra and builds its search index while fm-solve computes C0. One
@@ -116,21 +121,17 @@ $(BD)/pair/%/C0.npy $(BD)/pair/%/C.npy $(BD)/pair/%/p2p.npy &: \
         $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz \
         $(BD)/shape/$$(call pair_first,$$*).wks.npy $(BD)/shape/$$(call pair_second,$$*).wks.npy
 	@mkdir -p $(@D)
-	$(call stage_time,$(@D)/solve+zoomout.time) bash -o pipefail -c ' \
-	    $(BENCH_BIN)/fm-solve -q $(word 1,$^) $(word 2,$^) --descr1 $(word 3,$^) --descr2 $(word 4,$^) -k $(K_SOLVE) \
-	        --w-orient $(W_ORIENT) | tee $(@D)/C0.npy | $(BENCH_BIN)/fm-zoomout -q $(word 1,$^) $(word 2,$^) - \
-	        --k-final $(K_FINAL) -o $(@D)/C.npy --p2p-out $(@D)/p2p.npy'
+	$(call stage_time,$(@D)/solve+zoomout.time) bash -o pipefail -c '$(call solve_cmd,$(word 1,$^),$(word 2,$^),$(word 3,$^),$(word 4,$^)) \
+	    | tee $(@D)/C0.npy | $(call zoomout_cmd,$(word 1,$^),$(word 2,$^),-,$(@D)/C.npy,$(@D)/p2p.npy)'
 else
 $(BD)/pair/%/C0.npy: $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz \
                      $(BD)/shape/$$(call pair_first,$$*).wks.npy $(BD)/shape/$$(call pair_second,$$*).wks.npy
 	@mkdir -p $(@D)
-	$(call stage_time,$(@D)/solve.time) $(BENCH_BIN)/fm-solve -q $(word 1,$^) $(word 2,$^) --descr1 $(word 3,$^) --descr2 $(word 4,$^) \
-	    -k $(K_SOLVE) --w-orient $(W_ORIENT) -o $@
+	$(call stage_time,$(@D)/solve.time) $(call solve_cmd,$(word 1,$^),$(word 2,$^),$(word 3,$^),$(word 4,$^)) -o $@
 # ZoomOut writes the point map of its final C too (--p2p-out, the exact map fm-p2p would give,
 # searched with ZoomOut's own index): one rule with both targets, timed as the zoomout stage.
 $(BD)/pair/%/C.npy $(BD)/pair/%/p2p.npy: $(BD)/pair/%/C0.npy $(BD)/shape/$$(call pair_first,$$*).S.npz $(BD)/shape/$$(call pair_second,$$*).S.npz
-	$(call stage_time,$(@D)/zoomout.time) $(BENCH_BIN)/fm-zoomout -q $(word 2,$^) $(word 3,$^) $< --k-final $(K_FINAL) \
-	    -o $(@D)/C.npy --p2p-out $(@D)/p2p.npy
+	$(call stage_time,$(@D)/zoomout.time) $(call zoomout_cmd,$(word 2,$^),$(word 3,$^),$<,$(@D)/C.npy,$(@D)/p2p.npy)
 endif
 $(BD)/pair/%/report.json: $(BD)/pair/%/p2p.npy
 	$(TIMED) $(@D)/eval.time $(BENCH_BIN)/fm-eval -q $(DD)/$(call pair_first,$*).off $< --gt $(call gt_args,$*) \

@@ -12,7 +12,7 @@ fm-eval on the same ground truth.
 
 End to end by the wall clock (when the bench ran with WALL=1): each pair's whole pipeline from the
 raw meshes in a fresh folder by `make -j2` (its two shapes' per-shape chains side by side, one
-thread each), pair/A__B/wall.time; its map is evaluated too (wall_report.json). Its ratio is taken
+thread each, then fm-solve | fm-zoomout as a pipe), pair/A__B/wall.time; its map is evaluated too (wall_report.json). Its ratio is taken
 against pyFM's total as above (the sum of its faster stages, imports excluded), which is no more
 than pyFM's own wall clock.
 
@@ -171,7 +171,7 @@ def main():
     if have_wall:
         md += ["", "Total: the sum of the stages, one after the other. Wall clock: the pair's whole pipeline from the "
                "raw meshes in a fresh folder, by `make -j2` over the same rules (the two shapes' laplace, eigs and wks "
-               f"side by side, one thread each); its maps' mean error x100: {fmt(100 * summary['wall_error'])}."]
+               f"side by side, one thread each, then fm-solve | fm-zoomout as a pipe); its maps' mean error x100: {fmt(100 * summary['wall_error'])}."]
     md += ["", "| pair (shape 1 <- shape 2) | gt pairs | fmtools error x100 | pyFM error x100 | fmtools s | fmtools wall s | pyFM s |",
            "|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:

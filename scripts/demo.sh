@@ -25,7 +25,6 @@ N_DESCR=${N_DESCR:-100}
 K_SOLVE=${K_SOLVE:-50}
 K_FINAL=${K_FINAL:-100}
 W_ORIENT=${W_ORIENT:-1}
-T=scripts/timed.sh
 
 for t in fm-laplace fm-eigs fm-descriptors fm-solve fm-zoomout fm-eval; do
     [ -x "$BIN/$t" ] || { echo "demo: $BIN/$t missing: run 'cargo build --release' first" >&2; exit 1; }
