@@ -508,7 +508,7 @@ impl ClusterIndex {
         // Data in cluster order, row-major and augmented for the scores: xs row t =
         // [||x32||^2, x32] for x = data row order[t] minus mu. Each cluster's rows are contiguous,
         // so clusters are prepared in parallel, each on its own (no reductions across threads).
-        let mut xs = vec![0.0f32; n * dd];
+        let mut xs = crate::reuse::take::<f32>(n * dd);
         let mut pieces: Vec<&mut [f32]> = Vec::with_capacity(p);
         let mut rest = xs.as_mut_slice();
         for c in dcl {
@@ -646,6 +646,7 @@ impl ClusterIndex {
                     .collect()
             })
             .collect();
+        crate::reuse::give(xs);
         let mut out = vec![0usize; m];
         for (qi, j) in parts.into_iter().flatten() {
             out[qi as usize] = j;

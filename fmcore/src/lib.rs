@@ -27,6 +27,7 @@ pub mod orientation;
 pub mod p2p;
 pub mod pmf;
 pub mod refine;
+pub mod reuse;
 pub mod primitives;
 pub mod tall;
 pub mod transfer;

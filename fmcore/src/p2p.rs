@@ -63,13 +63,19 @@ impl Transported {
         // (d, n) column-major = (n, d) row-major.
         let (lhs, basis) = if adjoint { (c12.transpose(), p2) } else { (c12, p1) };
         let (n, d) = (basis.nrows(), lhs.nrows());
-        let mut rows = vec![0.0; n * d];
+        let mut rows = crate::reuse::take(n * d);
         matmul(MatMut::from_column_major_slice_mut(&mut rows, d, n), Accum::Replace, lhs, basis.transpose(), 1.0, par);
         Ok(Transported { rows, n, d })
     }
 
     fn view(&self) -> MatRef<'_, f64> {
         MatRef::from_row_major_slice(&self.rows, self.n, self.d)
+    }
+}
+
+impl Drop for Transported {
+    fn drop(&mut self) {
+        crate::reuse::give(std::mem::take(&mut self.rows));
     }
 }
 
@@ -145,15 +151,16 @@ pub fn p2p_to_fmap(p2p_21: &[usize], phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64
     }
     // M2 Pi21 Phi1 (n2, k1), a column per task, then Phi2^T times it.
     use rayon::prelude::*;
-    let mut pulled = Mat::<f64>::zeros(n2, k1);
-    pulled.as_mut().par_col_iter_mut().enumerate().for_each(|(k, dst)| {
+    let mut pulled = crate::reuse::take(n2 * k1);
+    pulled.par_chunks_mut(n2.max(1)).enumerate().for_each(|(k, dst)| {
         let src = crate::knn::col(phi1, k);
-        let dst = dst.try_as_col_major_mut().expect("contiguous column").as_slice_mut();
         for ((o, &j), &m) in dst.iter_mut().zip(p2p_21).zip(mass2) {
             *o = m * src[j];
         }
     });
-    Ok(crate::tall::gemm_tn(phi2, pulled.as_ref()))
+    let c12 = crate::tall::gemm_tn(phi2, MatRef::from_column_major_slice(&pulled, n2, k1));
+    crate::reuse::give(pulled);
+    Ok(c12)
 }
 
 /// Validate a point map read from a file: length n2, every entry in 0..n1.
