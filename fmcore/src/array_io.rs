@@ -271,13 +271,19 @@ fn extend_le8<T: bytemuck::Pod>(out: &mut Vec<u8>, src: &[T]) {
 /// plain copy, C order a blocked transposition (8 columns = one 64-byte row segment at a time).
 /// Other dtypes take the general path (convert, then transpose).
 pub fn read_npy_mat(bytes: &[u8], what: &str) -> Result<Mat<f64>> {
+    read_npy_mat_cols(bytes, what, usize::MAX).map(|(m, _)| m)
+}
+
+/// [`read_npy_mat`] of the first `max_cols` columns only (all when there are fewer): the other
+/// columns are neither converted nor copied. Also returns the number of columns stored.
+pub fn read_npy_mat_cols(bytes: &[u8], what: &str, max_cols: usize) -> Result<(Mat<f64>, usize)> {
     use rayon::prelude::*;
     const BLOCK: usize = 8;
     let f8 = |b: &[u8]| f64::from_le_bytes(b.try_into().unwrap());
     match le8_body(bytes, "<f8") {
         Some(Ok((shape, fortran, body))) if shape.len() == 2 => {
             let (r, c) = (shape[0], shape[1]);
-            let mut m = Mat::<f64>::zeros(r, c);
+            let mut m = Mat::<f64>::zeros(r, c.min(max_cols));
             m.as_mut().par_col_chunks_mut(BLOCK).enumerate().for_each(|(blk, cols)| {
                 let j0 = blk * BLOCK;
                 let mut cols: Vec<&mut [f64]> =
@@ -297,10 +303,39 @@ pub fn read_npy_mat(bytes: &[u8], what: &str) -> Result<Mat<f64>> {
                     }
                 }
             });
-            Ok(m)
+            Ok((m, c))
         }
         Some(Err(e)) => Err(e),
-        _ => read_npy_f64(bytes)?.to_mat(what),
+        _ => {
+            let m = read_npy_f64(bytes)?.to_mat(what)?;
+            let c = m.ncols();
+            Ok((if c > max_cols { m.as_ref().subcols(0, max_cols).to_owned() } else { m }, c))
+        }
+    }
+}
+
+/// The number of dimensions of a `.npy` buffer (None when its header does not parse).
+pub fn npy_ndim(bytes: &[u8]) -> Option<usize> {
+    npyz::NpyFile::new(Cursor::new(bytes)).ok().map(|f| f.shape().len())
+}
+
+/// Check that every entry of a matrix read from a C-order array is finite; the error names the
+/// first bad one by its flat (C-order) index, as [`crate::error::check_finite`] on the data would.
+pub fn check_finite_mat(m: MatRef<'_, f64>, what: &str) -> Result<()> {
+    let c = m.ncols();
+    let mut first: Option<(usize, f64)> = None;
+    for j in 0..c {
+        for i in 0..m.nrows() {
+            let v = m[(i, j)];
+            if !v.is_finite() && first.is_none_or(|(f, _)| i * c + j < f) {
+                first = Some((i * c + j, v));
+                break;
+            }
+        }
+    }
+    match first {
+        Some((f, v)) => Err(FmError::input(format!("{what} contains a non-finite value ({v}) at flat index {f}"))),
+        None => Ok(()),
     }
 }
 
@@ -375,11 +410,11 @@ pub fn npy_mat(m: MatRef<'_, f64>) -> Vec<u8> {
 
 /// The archive's bytes, shared between the zip reader and the zero-copy entry slices.
 #[derive(Clone)]
-struct SharedBytes(std::sync::Arc<Vec<u8>>);
+struct SharedBytes(std::sync::Arc<dyn AsRef<[u8]> + Send + Sync>);
 
 impl AsRef<[u8]> for SharedBytes {
     fn as_ref(&self) -> &[u8] {
-        &self.0
+        self.0.as_ref().as_ref()
     }
 }
 
@@ -390,8 +425,9 @@ pub struct NpzIn {
 }
 
 impl NpzIn {
-    pub fn from_bytes(bytes: Vec<u8>) -> Result<Self> {
-        if !is_npz(&bytes) {
+    /// From the bytes of the archive: a `Vec<u8>`, or any owner of them (a mapped file).
+    pub fn from_bytes(bytes: impl AsRef<[u8]> + Send + Sync + 'static) -> Result<Self> {
+        if !is_npz(bytes.as_ref()) {
             return Err(FmError::input("not a .npz archive"));
         }
         let bytes = SharedBytes(std::sync::Arc::new(bytes));
@@ -446,8 +482,12 @@ impl NpzIn {
     }
     /// A 2-D entry as a column-major matrix ([`read_npy_mat`]), or None when absent.
     pub fn mat(&mut self, name: &str) -> Result<Option<Mat<f64>>> {
+        Ok(self.mat_cols(name, usize::MAX)?.map(|(m, _)| m))
+    }
+    /// [`NpzIn::mat`] of the first `max_cols` columns, and the number stored ([`read_npy_mat_cols`]).
+    pub fn mat_cols(&mut self, name: &str, max_cols: usize) -> Result<Option<(Mat<f64>, usize)>> {
         match self.entry_bytes(name)? {
-            Some(b) => read_npy_mat(&b, name).map(Some).map_err(|e| e.context(format!("array '{name}'"))),
+            Some(b) => read_npy_mat_cols(&b, name, max_cols).map(Some).map_err(|e| e.context(format!("array '{name}'"))),
             None => Ok(None),
         }
     }
@@ -520,6 +560,42 @@ mod tests {
         assert_eq!(z.req_i64("i").unwrap().data, vec![7, 8]);
         assert!(z.f64("nope").unwrap().is_none());
         assert!(NpzIn::from_bytes(b"hello".to_vec()).is_err());
+    }
+
+    #[test]
+    fn leading_columns_only_in_c_and_fortran_order_and_other_dtypes() {
+        let (r, c) = (11, 21);
+        let data: Vec<f64> = (0..r * c).map(|v| v as f64 * 0.25 - 3.0).collect();
+        let full = read_npy_f64(&npy_f64(&[r, c], &data)).unwrap().to_mat("a").unwrap();
+        let f32_file = {
+            let mut b = npy_header("<f4", false, &[r, c]);
+            data.iter().for_each(|&v| b.extend_from_slice(&(v as f32).to_le_bytes()));
+            b
+        };
+        for bytes in [npy_f64(&[r, c], &data), npy_mat(full.as_ref()), f32_file] {
+            for keep in [0, 1, 8, 9, 21, 100] {
+                let (m, stored) = read_npy_mat_cols(&bytes, "a", keep).unwrap();
+                assert_eq!((m.shape(), stored), ((r, keep.min(c)), c));
+                assert_eq!(m.as_ref(), full.as_ref().subcols(0, keep.min(c)));
+            }
+        }
+    }
+
+    #[test]
+    fn matrix_finiteness_names_the_first_bad_entry_in_c_order() {
+        let (r, c) = (4, 5);
+        let mut data: Vec<f64> = (0..r * c).map(|v| v as f64).collect();
+        // (2, 1) comes first in C order although column 0 holds a later NaN, at (3, 0).
+        data[2 * c + 1] = f64::INFINITY;
+        data[3 * c] = f64::NAN;
+        data[3 * c + 4] = f64::NAN;
+        let m = read_npy_f64(&npy_f64(&[r, c], &data)).unwrap().to_mat("a").unwrap();
+        let want = crate::error::check_finite(&data, "x").unwrap_err().to_string();
+        assert_eq!(check_finite_mat(m.as_ref(), "x").unwrap_err().to_string(), want);
+        assert!(want.contains("flat index 11"), "{want}");
+        assert!(check_finite_mat(Mat::<f64>::zeros(3, 2).as_ref(), "x").is_ok());
+        assert_eq!(npy_ndim(&npy_f64(&[3], &[1.0, 2.0, 3.0])), Some(1));
+        assert_eq!(npy_ndim(b"junk"), None);
     }
 
     #[test]

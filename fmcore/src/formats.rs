@@ -85,7 +85,7 @@ pub fn laplacian_to_npz(lap: &Laplacian, mesh: &Mesh) -> Result<Vec<u8>> {
 }
 
 /// Read an fm-laplace `.npz`: the Laplacian and, when stored, the mesh.
-pub fn laplacian_from_npz(bytes: Vec<u8>) -> Result<(Laplacian, Option<Mesh>)> {
+pub fn laplacian_from_npz(bytes: impl AsRef<[u8]> + Send + Sync + 'static) -> Result<(Laplacian, Option<Mesh>)> {
     let mut z = NpzIn::from_bytes(bytes)?;
     if !z.has("W_data") {
         return Err(FmError::input("not an fm-laplace archive (no W_data array)"));
@@ -154,17 +154,25 @@ impl Spectrum {
         }
         out.to_bytes()
     }
-    pub fn from_npz(bytes: Vec<u8>) -> Result<Spectrum> {
+    /// From the bytes of the `.npz` (a `Vec<u8>` or any owner of them, such as a mapped file).
+    pub fn from_npz(bytes: impl AsRef<[u8]> + Send + Sync + 'static) -> Result<Spectrum> {
+        Self::from_npz_first(bytes, usize::MAX)
+    }
+    /// [`Spectrum::from_npz`] keeping only the first `max_k` eigenpairs (all when fewer are
+    /// stored): the other eigenvectors are not read.
+    pub fn from_npz_first(bytes: impl AsRef<[u8]> + Send + Sync + 'static, max_k: usize) -> Result<Spectrum> {
         let mut z = NpzIn::from_bytes(bytes)?;
         if !z.has("evecs") || !z.has("evals") {
             return Err(FmError::input("not an fm-eigs spectrum (needs 'evals' and 'evecs')"));
         }
-        let evals = z.req_f64("evals")?.into_vec1("evals")?;
-        let ev = z.mat("evecs")?.ok_or_else(|| FmError::input("missing array 'evecs'"))?;
-        let (n, k) = ev.shape();
+        let mut evals = z.req_f64("evals")?.into_vec1("evals")?;
+        let (ev, k) = z.mat_cols("evecs", max_k)?.ok_or_else(|| FmError::input("missing array 'evecs'"))?;
+        let n = ev.nrows();
         if k != evals.len() {
             return Err(FmError::input(format!("evecs has {k} columns but evals has {} values", evals.len())));
         }
+        evals.truncate(ev.ncols());
+        let k = ev.ncols();
         check_finite(&evals, "evals")?;
         for j in 0..k {
             check_finite(ev.col_as_slice(j), "evecs")?;
@@ -195,4 +203,30 @@ pub(crate) fn demo_pair(map: &str) -> (Spectrum, Spectrum, faer::Mat<f64>) {
     let spec = |name: &str| Spectrum::from_npz(std::fs::read(format!("{root}{name}.S.npz")).unwrap()).unwrap();
     let c = crate::array_io::read_npy_mat(&std::fs::read(format!("{root}{map}")).unwrap(), map).unwrap();
     (spec("tr_reg_000"), spec("tr_reg_001"), c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_spectrum_read_to_its_first_eigenpairs() {
+        let (n, k) = (7, 5);
+        let s = Spectrum {
+            evals: (0..k).map(|i| i as f64).collect(),
+            evecs: faer::Mat::from_fn(n, k, |i, j| (i * k + j) as f64 * 0.1),
+            mass: vec![0.5; n],
+            mesh: None,
+        };
+        let bytes = s.to_npz().unwrap();
+        let t = Spectrum::from_npz_first(bytes.clone(), 3).unwrap();
+        assert_eq!((t.n(), t.k(), t.evals.as_slice()), (n, 3, &s.evals[..3]));
+        assert_eq!(t.evecs.as_ref(), s.evecs.as_ref().subcols(0, 3));
+        assert_eq!(Spectrum::from_npz_first(bytes, 10).unwrap().evecs, s.evecs);
+        // A count mismatch is still seen when only a few columns are read.
+        let mut bad = NpzOut::new();
+        bad.add("evals", npy_f64(&[4], &s.evals[..4])).add("evecs", npy_mat(s.evecs.as_ref())).add("mass", npy_f64(&[n], &s.mass));
+        let err = Spectrum::from_npz_first(bad.to_bytes().unwrap(), 2).unwrap_err().to_string();
+        assert!(err.contains("evecs has 5 columns but evals has 4 values"), "{err}");
+    }
 }

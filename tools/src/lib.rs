@@ -2,7 +2,7 @@
 //! atomically (temporary file + rename) or to stdout, one error type mapped to exit codes,
 //! thread set-up and progress on stderr. Every tool is a thin shell: parse, read, call fmcore, write.
 
-use fmcore::array_io::{npy_f64, npy_i64, npy_mat, read_npy_f64, read_npy_i64};
+use fmcore::array_io::{npy_f64, npy_i64, npy_mat, read_npy_i64};
 use fmcore::error::{check_finite, FmError, Result};
 use fmcore::formats::Spectrum;
 use fmcore::Mesh;
@@ -76,15 +76,61 @@ pub fn read_bytes(path: &str) -> Result<Vec<u8>> {
     Ok(buf)
 }
 
+/// The bytes of an input: a regular file mapped read-only (its pages come from the page cache
+/// as they are touched, instead of a copy into fresh memory: at about 1.5 us per first-touched
+/// 4 KiB page here, reading a 8 MB spectrum cost 3-4 ms of faults), or stdin and special files
+/// read into memory.
+pub enum Input {
+    Mapped(memmap2::Mmap),
+    Read(Vec<u8>),
+}
+
+impl AsRef<[u8]> for Input {
+    fn as_ref(&self) -> &[u8] {
+        match self {
+            Input::Mapped(m) => m,
+            Input::Read(v) => v,
+        }
+    }
+}
+
+impl std::ops::Deref for Input {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        self.as_ref()
+    }
+}
+
+/// [`Input`] of a path, or of stdin for `-`; the errors of [`read_bytes`].
+pub fn read_input(path: &str) -> Result<Input> {
+    if path != "-" {
+        let file = std::fs::File::open(path).map_err(|e| FmError::input(format!("{path}: cannot read ({e})")))?;
+        if file.metadata().is_ok_and(|m| m.is_file() && m.len() > 0) {
+            // SAFETY: a private read-only map. Were another process to truncate the file while we
+            // read it, the access would fault (as for any tool that maps its input); writers of
+            // our formats replace files by rename, which leaves a mapped file intact.
+            if let Ok(map) = unsafe { memmap2::Mmap::map(&file) } {
+                return Ok(Input::Mapped(map));
+            }
+        }
+    }
+    read_bytes(path).map(Input::Read)
+}
+
 /// A mesh (OFF, OBJ, PLY; from the extension, or sniffed for stdin).
 pub fn read_mesh(path: &str) -> Result<Mesh> {
-    let bytes = read_bytes(path)?;
+    let bytes = read_input(path)?;
     fmcore::mesh_io::read_mesh(&bytes, path).map_err(|e| e.context(display_name(path)))
 }
 
 /// An fm-eigs spectrum `.npz`.
 pub fn read_spectrum(path: &str) -> Result<Spectrum> {
-    Spectrum::from_npz(read_bytes(path)?).map_err(|e| e.context(display_name(path)))
+    read_spectrum_first(path, usize::MAX)
+}
+
+/// [`read_spectrum`] of the first `max_k` eigenpairs only (for a tool that uses no more).
+pub fn read_spectrum_first(path: &str, max_k: usize) -> Result<Spectrum> {
+    Spectrum::from_npz_first(read_input(path)?, max_k).map_err(|e| e.context(display_name(path)))
 }
 
 /// A 2-D (or 1-D, as one column) finite f64 matrix from `.npy` (or whitespace-separated text).
@@ -95,13 +141,15 @@ pub fn read_matrix(path: &str) -> Result<Mat<f64>> {
 /// Like [`read_matrix`], also telling whether the input was a 1-D `.npy` array (so a tool can
 /// write its result back with the same dimensionality).
 pub fn read_matrix_1d(path: &str) -> Result<(Mat<f64>, bool)> {
-    let bytes = read_bytes(path)?;
+    let bytes = read_input(path)?;
     let name = display_name(path);
-    let arr = if fmcore::array_io::is_npy(&bytes) {
-        read_npy_f64(&bytes).map_err(|e| e.context(name))?
-    } else {
-        parse_text_matrix(&bytes).map_err(|e| e.context(name))?
-    };
+    if fmcore::array_io::is_npy(&bytes) {
+        // Straight from the bytes into the columns (one pass; see read_npy_mat).
+        let m = fmcore::array_io::read_npy_mat(&bytes, "array").map_err(|e| e.context(name))?;
+        fmcore::array_io::check_finite_mat(m.as_ref(), "array").map_err(|e| e.context(name))?;
+        return Ok((m, fmcore::array_io::npy_ndim(&bytes) == Some(1)));
+    }
+    let arr = parse_text_matrix(&bytes).map_err(|e| e.context(name))?;
     check_finite(&arr.data, "array").map_err(|e| e.context(name))?;
     let one_d = arr.ndim() == 1;
     Ok((arr.to_mat("array").map_err(|e| e.context(name))?, one_d))
@@ -109,7 +157,7 @@ pub fn read_matrix_1d(path: &str) -> Result<(Mat<f64>, bool)> {
 
 /// A 1-D integer vector from `.npy` or text (one or more integers per line).
 pub fn read_index_vec(path: &str) -> Result<Vec<i64>> {
-    let bytes = read_bytes(path)?;
+    let bytes = read_input(path)?;
     let name = display_name(path);
     if fmcore::array_io::is_npy(&bytes) {
         let a = read_npy_i64(&bytes).map_err(|e| e.context(name))?;

@@ -6,7 +6,7 @@ use clap::Parser;
 use faer::Mat;
 use fmcore::descriptors::{self as ds, Kind, Params};
 use fmcore::error::FmError;
-use fmtools::{check_binary_stdout, display_name, read_index_vec, read_spectrum, run, write_matrix, CommonArgs};
+use fmtools::{check_binary_stdout, display_name, read_index_vec, read_spectrum_first, run, write_matrix, CommonArgs};
 
 const TOOL: &str = "fm-descriptors";
 
@@ -70,7 +70,8 @@ fn main() {
     args.common.init();
     run(TOOL, || {
         check_binary_stdout(args.output.as_deref())?;
-        let spec = read_spectrum(&args.spectrum)?;
+        // Only the eigenpairs used are read (--k, else at most 128).
+        let spec = read_spectrum_first(&args.spectrum, args.k.unwrap_or(128))?;
         let sname = display_name(&args.spectrum);
         let n = spec.n();
         let k = match args.k {

@@ -7,7 +7,7 @@ use fmcore::error::{FmError, Result};
 use fmcore::formats::{laplacian_from_npz, Spectrum};
 use fmcore::laplacian::{laplacian, MassKind};
 use fmcore::mesh_check::clean_mesh;
-use fmtools::{check_binary_stdout, display_name, read_bytes, run, warn, write_output, CommonArgs, Progress};
+use fmtools::{check_binary_stdout, display_name, read_input, run, warn, write_output, CommonArgs, Progress};
 
 const TOOL: &str = "fm-eigs";
 
@@ -90,7 +90,7 @@ fn body(args: &Args) -> Result<()> {
     }
     let name = display_name(&args.input);
     let quiet = args.common.quiet;
-    let bytes = read_bytes(&args.input)?;
+    let bytes = read_input(&args.input)?;
     let (lap, mesh) = if fmcore::array_io::is_npz(&bytes) {
         if args.mass.is_some() {
             return Err(FmError::usage("--mass applies to mesh inputs only (the Laplacian .npz carries its mass)"));

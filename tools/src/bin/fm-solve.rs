@@ -9,7 +9,7 @@ use fmcore::fmap_solve::{self as fs, Init, Method, ShapeData, SolveOptions, Weig
 use fmcore::formats::Spectrum;
 use fmcore::Mesh;
 use fmtools::{
-    check_binary_stdout, display_name, read_index_vec, read_matrix, read_mesh, read_spectrum, run, warn, write_atomic,
+    check_binary_stdout, display_name, read_index_vec, read_matrix, read_mesh, read_spectrum_first, run, warn, write_atomic,
     write_matrix, CommonArgs,
 };
 use std::path::Path;
@@ -176,10 +176,13 @@ fn main() {
     run(TOOL, || {
         check_binary_stdout(args.output.as_deref())?;
         let (n1s, n2s) = (display_name(&args.s1).to_string(), display_name(&args.s2).to_string());
-        let s1 = read_spectrum(&args.s1)?;
-        let s2 = read_spectrum(&args.s2)?;
         let k1 = args.k1.unwrap_or(args.k);
         let k2 = args.k2.unwrap_or(args.k);
+        // Only the eigenpairs used are read: k1 / k2, and the landmark kernels' (at most 128
+        // unless --lm-k says otherwise).
+        let lm = if args.landmarks1.is_some() { args.lm_k.unwrap_or(128) } else { 0 };
+        let s1 = read_spectrum_first(&args.s1, k1.max(lm))?;
+        let s2 = read_spectrum_first(&args.s2, k2.max(lm))?;
         for (k, s, name) in [(k1, &s1, &n1s), (k2, &s2, &n2s)] {
             if k < 2 {
                 return Err(FmError::usage("k must be at least 2"));

@@ -10,7 +10,7 @@ use fmcore::formats::Spectrum;
 use fmcore::transfer::{self as tr, InvertMethod};
 use fmcore::Mesh;
 use fmtools::{
-    check_binary_stdout, display_name, read_bytes, read_index_vec, read_matrix, read_matrix_1d, read_mesh, run,
+    check_binary_stdout, display_name, read_index_vec, read_input, read_matrix, read_matrix_1d, read_mesh, run,
     write_atomic, write_output, CommonArgs,
 };
 use std::path::Path;
@@ -112,7 +112,7 @@ struct Shape {
 
 fn read_shape(path: &str, allow_mesh: bool) -> Result<Shape> {
     let name = display_name(path).to_string();
-    let bytes = read_bytes(path)?;
+    let bytes = read_input(path)?;
     if is_npz(&bytes) && allow_mesh {
         // Point-map mode needs only the vertex count (from `mass`) and the stored mesh: the
         // eigenvectors, the bulk of the file, are not parsed.
@@ -130,7 +130,7 @@ fn read_shape(path: &str, allow_mesh: bool) -> Result<Shape> {
 }
 
 /// The vertex count (length of `mass`) and the stored mesh of a spectrum `.npz`.
-fn spectrum_size_and_mesh(bytes: Vec<u8>) -> Result<(usize, Option<Mesh>)> {
+fn spectrum_size_and_mesh(bytes: fmtools::Input) -> Result<(usize, Option<Mesh>)> {
     let mut z = NpzIn::from_bytes(bytes)?;
     if !z.has("mass") {
         return Err(FmError::input("not an fm-eigs spectrum (no 'mass' array)"));
