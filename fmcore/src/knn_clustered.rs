@@ -110,19 +110,25 @@ fn centre_distance_bounds(cq: MatRef<'_, f64>, cf: &Mat<f32>) -> Vec<f64> {
     let (nq, d) = cq.shape();
     let p = cf.nrows();
     let cp = Mat::<f64>::from_fn(p, d, |j, k| cf[(j, k + 1)] as f64);
-    let mut g = Mat::<f64>::zeros(nq, p);
-    matmul(g.as_mut(), Accum::Replace, cq, cp.transpose(), 1.0, Par::Seq);
     let n2 = |m: MatRef<'_, f64>, i: usize| (0..d).map(|k| m[(i, k)] * m[(i, k)]).sum::<f64>();
-    let nq2: Vec<f64> = (0..nq).map(|i| n2(cq, i)).collect();
     let np2: Vec<f64> = (0..p).map(|j| n2(cp.as_ref(), j)).collect();
     let tol = (2 * d + 16) as f64 * f64::EPSILON;
-    let mut out = Vec::with_capacity(nq * p);
-    for i in 0..nq {
-        for j in 0..p {
-            let s = nq2[i] + np2[j];
-            out.push((s - 2.0 * g[(i, j)] - tol * s).max(0.0).sqrt() * (1.0 - 1e-10));
+    // Blocks of query clusters in parallel, each its own product (the bound holds for any order).
+    const ROWS: usize = 32;
+    let mut out = vec![0.0; nq * p];
+    out.par_chunks_mut(ROWS * p.max(1)).enumerate().for_each(|(b, chunk)| {
+        let (r0, nr) = (b * ROWS, chunk.len() / p.max(1));
+        let cqb = cq.subrows(r0, nr);
+        let mut g = Mat::<f64>::zeros(nr, p);
+        matmul(g.as_mut(), Accum::Replace, cqb, cp.transpose(), 1.0, Par::Seq);
+        for (i, row) in chunk.chunks_exact_mut(p.max(1)).enumerate() {
+            let nq2 = n2(cqb, i);
+            for (j, o) in row.iter_mut().enumerate() {
+                let s = nq2 + np2[j];
+                *o = (s - 2.0 * g[(i, j)] - tol * s).max(0.0).sqrt() * (1.0 - 1e-10);
+            }
         }
-    }
+    });
     out
 }
 
