@@ -323,18 +323,10 @@ pub fn npy_ndim(bytes: &[u8]) -> Option<usize> {
 /// first bad one by its flat (C-order) index, as [`crate::error::check_finite`] on the data would.
 pub fn check_finite_mat(m: MatRef<'_, f64>, what: &str) -> Result<()> {
     let c = m.ncols();
-    let mut first: Option<(usize, f64)> = None;
-    for j in 0..c {
-        for i in 0..m.nrows() {
-            let v = m[(i, j)];
-            if !v.is_finite() && first.is_none_or(|(f, _)| i * c + j < f) {
-                first = Some((i * c + j, v));
-                break;
-            }
-        }
-    }
+    // The first bad row of each column, then the smallest flat index i c + j among those.
+    let first = (0..c).filter_map(|j| (0..m.nrows()).find(|&i| !m[(i, j)].is_finite()).map(|i| i * c + j)).min();
     match first {
-        Some((f, v)) => Err(FmError::input(format!("{what} contains a non-finite value ({v}) at flat index {f}"))),
+        Some(f) => Err(FmError::input(format!("{what} contains a non-finite value ({}) at flat index {f}", m[(f / c, f % c)]))),
         None => Ok(()),
     }
 }

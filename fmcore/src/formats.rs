@@ -166,13 +166,12 @@ impl Spectrum {
             return Err(FmError::input("not an fm-eigs spectrum (needs 'evals' and 'evecs')"));
         }
         let mut evals = z.req_f64("evals")?.into_vec1("evals")?;
-        let (ev, k) = z.mat_cols("evecs", max_k)?.ok_or_else(|| FmError::input("missing array 'evecs'"))?;
-        let n = ev.nrows();
-        if k != evals.len() {
-            return Err(FmError::input(format!("evecs has {k} columns but evals has {} values", evals.len())));
+        let (ev, stored) = z.mat_cols("evecs", max_k)?.ok_or_else(|| FmError::input("missing array 'evecs'"))?;
+        let (n, k) = ev.shape();
+        if stored != evals.len() {
+            return Err(FmError::input(format!("evecs has {stored} columns but evals has {} values", evals.len())));
         }
-        evals.truncate(ev.ncols());
-        let k = ev.ncols();
+        evals.truncate(k);
         check_finite(&evals, "evals")?;
         for j in 0..k {
             check_finite(ev.col_as_slice(j), "evecs")?;

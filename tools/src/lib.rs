@@ -78,8 +78,8 @@ pub fn read_bytes(path: &str) -> Result<Vec<u8>> {
 
 /// The bytes of an input: a regular file mapped read-only (its pages come from the page cache
 /// as they are touched, instead of a copy into fresh memory: at about 1.5 us per first-touched
-/// 4 KiB page here, reading a 8 MB spectrum cost 3-4 ms of faults), or stdin and special files
-/// read into memory.
+/// 4 KiB page here, the 2050 pages of an 8 MB spectrum's buffer cost some 3 ms), or stdin and
+/// special files read into memory.
 pub enum Input {
     Mapped(memmap2::Mmap),
     Read(Vec<u8>),
