@@ -314,6 +314,53 @@ pub fn read_npy_mat_cols(bytes: &[u8], what: &str, max_cols: usize) -> Result<(M
     }
 }
 
+/// Where a 2-D little-endian f64 `.npy` buffer keeps its entries, for a view in place
+/// ([`NpyMatLayout::view`]) instead of a converted copy.
+#[derive(Debug, Clone, Copy)]
+pub struct NpyMatLayout {
+    offset: usize,
+    rows: usize,
+    cols: usize,
+    fortran: bool,
+}
+
+impl NpyMatLayout {
+    pub fn shape(&self) -> (usize, usize) {
+        (self.rows, self.cols)
+    }
+
+    /// The matrix in `bytes` (the buffer the layout was read from): row-major for C order,
+    /// column-major for Fortran order.
+    pub fn view<'a>(&self, bytes: &'a [u8]) -> MatRef<'a, f64> {
+        let data: &[f64] = bytemuck::cast_slice(&bytes[self.offset..self.offset + self.rows * self.cols * 8]);
+        if self.fortran {
+            MatRef::from_column_major_slice(data, self.rows, self.cols)
+        } else {
+            MatRef::from_row_major_slice(data, self.rows, self.cols)
+        }
+    }
+}
+
+/// The [`NpyMatLayout`] of a `.npy` buffer with every entry checked finite (the error names the
+/// first bad one by its C-order flat index, as [`check_finite_mat`]). None when the array is not
+/// a 2-D little-endian f64 one whose data are 8-byte aligned in `bytes` (numpy pads its headers
+/// to 64 bytes, so a mapped file's are): read it with [`read_npy_mat`] then.
+pub fn npy_mat_layout(bytes: &[u8], what: &str) -> Option<Result<NpyMatLayout>> {
+    if cfg!(target_endian = "big") {
+        return None;
+    }
+    let (shape, fortran, body) = match le8_body(bytes, "<f8")? {
+        Ok(x) => x,
+        Err(e) => return Some(Err(e)),
+    };
+    if shape.len() != 2 || (body.as_ptr() as usize) % std::mem::align_of::<f64>() != 0 {
+        return None;
+    }
+    let layout = NpyMatLayout { offset: body.as_ptr() as usize - bytes.as_ptr() as usize, rows: shape[0], cols: shape[1], fortran };
+    let finite = if fortran { check_finite_mat(layout.view(bytes), what) } else { crate::error::check_finite(bytemuck::cast_slice(body), what) };
+    Some(finite.map(|_| layout))
+}
+
 /// The number of dimensions of a `.npy` buffer (None when its header does not parse).
 pub fn npy_ndim(bytes: &[u8]) -> Option<usize> {
     npyz::NpyFile::new(Cursor::new(bytes)).ok().map(|f| f.shape().len())
@@ -570,6 +617,46 @@ mod tests {
                 assert_eq!((m.shape(), stored), ((r, keep.min(c)), c));
                 assert_eq!(m.as_ref(), full.as_ref().subcols(0, keep.min(c)));
             }
+        }
+    }
+
+    /// `bytes` copied to an 8-byte aligned address plus `shift` bytes.
+    fn placed(bytes: &[u8], shift: usize, store: &mut Vec<f64>) -> std::ops::Range<usize> {
+        *store = vec![0.0; (bytes.len() + shift).div_ceil(8)];
+        let all: &mut [u8] = bytemuck::cast_slice_mut(store);
+        all[shift..shift + bytes.len()].copy_from_slice(bytes);
+        shift..shift + bytes.len()
+    }
+
+    #[test]
+    fn in_place_view_equals_the_converted_matrix() {
+        let (r, c) = (11, 21);
+        let mut data: Vec<f64> = (0..r * c).map(|v| v as f64 * 0.25 - 3.0).collect();
+        let full = read_npy_f64(&npy_f64(&[r, c], &data)).unwrap().to_mat("a").unwrap();
+        let mut store = Vec::new();
+        for bytes in [npy_f64(&[r, c], &data), npy_mat(full.as_ref())] {
+            let at = placed(&bytes, 0, &mut store);
+            let buf = &bytemuck::cast_slice::<f64, u8>(&store)[at];
+            let l = npy_mat_layout(buf, "a").unwrap().unwrap();
+            assert_eq!(l.shape(), (r, c));
+            assert_eq!(l.view(buf), full.as_ref());
+            // Misaligned data, another dtype or rank: no view (the caller converts).
+            let at = placed(&bytes, 1, &mut store);
+            assert!(npy_mat_layout(&bytemuck::cast_slice::<f64, u8>(&store)[at], "a").is_none());
+        }
+        let f4 = npy_header("<f4", false, &[2, 2]).into_iter().chain([0u8; 16]).collect::<Vec<u8>>();
+        assert!(npy_mat_layout(&f4, "a").is_none());
+        let one_d = npy_f64(&[3], &[1.0, 2.0, 3.0]);
+        let at = placed(&one_d, 0, &mut store);
+        assert!(npy_mat_layout(&bytemuck::cast_slice::<f64, u8>(&store)[at], "a").is_none());
+        // A non-finite entry is named by its C-order flat index, in either order.
+        data[2 * c + 1] = f64::NAN;
+        data[3 * c] = f64::INFINITY;
+        let bad = read_npy_f64(&npy_f64(&[r, c], &data)).unwrap().to_mat("a").unwrap();
+        for bytes in [npy_f64(&[r, c], &data), npy_mat(bad.as_ref())] {
+            let at = placed(&bytes, 0, &mut store);
+            let e = npy_mat_layout(&bytemuck::cast_slice::<f64, u8>(&store)[at], "a").unwrap().unwrap_err().to_string();
+            assert!(e.contains(&format!("flat index {}", 2 * c + 1)), "{e}");
         }
     }
 

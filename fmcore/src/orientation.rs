@@ -76,51 +76,153 @@ pub fn face_gradient(mesh: &Mesh, geo: &FaceGeometry, f: &[f64]) -> Vec<[f64; 3]
         .collect()
 }
 
+/// The vertex-vertex pattern of `W(f)` (CSR): row v lists the vertices sharing a face with v,
+/// v included; `slot[t]` gives, for face t = (a, b, c), the entries (v, u) for v, u in (a, b, c),
+/// row by row.
+struct VertexPattern {
+    start: Vec<usize>,
+    col: Vec<usize>,
+    slot: Vec<[u32; 9]>,
+}
+
+impl VertexPattern {
+    fn new(mesh: &Mesh) -> VertexPattern {
+        let n = mesh.n_vertices();
+        // Each face adds its three vertices to the rows of its three vertices.
+        let mut count = vec![0usize; n + 1];
+        for f in &mesh.faces {
+            for &v in f {
+                count[v + 1] += 3;
+            }
+        }
+        for v in 0..n {
+            count[v + 1] += count[v];
+        }
+        let mut raw = vec![0usize; count[n]];
+        let mut fill = count.clone();
+        for f in &mesh.faces {
+            for &v in f {
+                raw[fill[v]..fill[v] + 3].copy_from_slice(f);
+                fill[v] += 3;
+            }
+        }
+        let mut start = Vec::with_capacity(n + 1);
+        let mut col = Vec::with_capacity(raw.len() / 2);
+        start.push(0);
+        for v in 0..n {
+            let row = &mut raw[count[v]..count[v + 1]];
+            row.sort_unstable();
+            let s0 = col.len();
+            for &u in row.iter() {
+                if col.len() == s0 || col[col.len() - 1] != u {
+                    col.push(u);
+                }
+            }
+            start.push(col.len());
+        }
+        let find = |v: usize, u: usize| -> u32 {
+            let row = &col[start[v]..start[v + 1]];
+            (start[v] + row.partition_point(|&x| x < u)) as u32
+        };
+        let slot = mesh
+            .faces
+            .iter()
+            .map(|f| {
+                let mut s = [0u32; 9];
+                for (i, &v) in f.iter().enumerate() {
+                    for (j, &u) in f.iter().enumerate() {
+                        s[3 * i + j] = find(v, u);
+                    }
+                }
+                s
+            })
+            .collect();
+        VertexPattern { start, col, slot }
+    }
+}
+
+/// Column c of `z` (g k long, columns contiguous) = `[sum_e vals[e, q] phit[.., col[e]]]_q`
+/// over the entries e of row c (`start[c]..start[c + 1]`; `vals` row-major with g columns,
+/// `phit` k x n column-major).
+#[inline(always)]
+fn weighted_rows_body(vals: &[f64], g: usize, start: &[usize], col: &[usize], phit: &[f64], k: usize, z: &mut [f64]) {
+    let gk = g * k;
+    for (c, out) in z.chunks_exact_mut(gk).take(start.len() - 1).enumerate() {
+        out.iter_mut().for_each(|x| *x = 0.0);
+        for e in start[c]..start[c + 1] {
+            let (s, src) = (&vals[e * g..e * g + g], &phit[col[e] * k..col[e] * k + k]);
+            for (&sq, o) in s.iter().zip(out.chunks_exact_mut(k)) {
+                for (o, &x) in o.iter_mut().zip(src) {
+                    *o += sq * x;
+                }
+            }
+        }
+    }
+}
+
+crate::knn::widest_simd!(weighted_rows, weighted_rows_body, (vals: &[f64], g: usize, start: &[usize], col: &[usize], phit: &[f64], k: usize, z: &mut [f64]));
+
 /// Reduced orientation operators `O(w_j) = Phi^T W(w_j) Phi` (k x k) for the columns w_j of `ws`
 /// (n x r), on the basis `phi` (n x k). `sign = -1` gives orientation-reversing operators.
 pub fn reduced_orientation_ops(mesh: &Mesh, phi: MatRef<'_, f64>, ws: MatRef<'_, f64>, sign: f64) -> Vec<Mat<f64>> {
+    // Descriptors per group (they share the reads of Phi) and vertices per block (the block of
+    // W Phi stays in cache).
+    const GROUP: usize = 4;
+    const BLOCK: usize = 128;
     let (n, k, r) = (phi.nrows(), phi.ncols(), ws.ncols());
     let geo = FaceGeometry::new(mesh);
-    // Rotated gradients rot_j(t) = n_t x grad_t w_j, then the per-face weights
-    // s_{j,t,u} = <bw[u], rot_j(t)>: (W(w_j) g)_v = sum_{t ∋ v} sum_u s_{j,t,u} g(t_u).
-    // For each w_j: Zt = (W(w_j) Phi)^T (k x n), built face by face in a reused buffer
-    // (vertex-major: column v of Phi^T and of Zt contiguous), then O_j^T = Zt Phi.
-    // The descriptors are independent: in parallel, each with its own buffers and a sequential
-    // product (the same arithmetic on any number of threads).
+    let pat = VertexPattern::new(mesh);
+    let nnz = pat.col.len();
+    // Rotated gradients rot_j(t) = n_t x grad_t w_j and the per-face weights
+    // s_{j,t,u} = <bw[u], rot_j(t)>: W(w_j)[v, u] = sum_{t ∋ v, u} s_{j,t,u}, a sparse matrix on
+    // the vertex adjacency. For a group of g descriptors and a block of vertices:
+    // Z = [(W(w_1) Phi)^T; ...; (W(w_g) Phi)^T] restricted to the block (g k x b, column v
+    // contiguous), then [O_1^T; ...; O_g^T] += Z Phi[block] (g k x k). The groups are
+    // independent: in parallel, each with its own buffers and sequential products (the same
+    // arithmetic on any number of threads).
     use rayon::prelude::*;
-    let phit = phi.transpose().to_owned();
-    (0..r)
+    let mut phit = vec![0.0; n * k];
+    for c in 0..k {
+        for (i, &x) in phi.col(c).iter().enumerate() {
+            phit[i * k + c] = x;
+        }
+    }
+    let groups: Vec<usize> = (0..r).step_by(GROUP).collect();
+    let per_group: Vec<Vec<Mat<f64>>> = groups
         .into_par_iter()
-        .map_init(
-            || (Mat::<f64>::zeros(k, n), vec![0.0; k], vec![0.0; n]),
-            |(zt, t_blk, w), j| {
+        .map(|j0| {
+            let g = GROUP.min(r - j0);
+            let gk = g * k;
+            let mut vals = vec![0.0; nnz * g];
+            let mut w = vec![0.0; n];
+            for q in 0..g {
                 for (i, x) in w.iter_mut().enumerate() {
-                    *x = ws[(i, j)];
+                    *x = ws[(i, j0 + q)];
                 }
-                let grad = face_gradient(mesh, &geo, w);
-                for v in 0..n {
-                    zt.col_as_slice_mut(v).iter_mut().for_each(|x| *x = 0.0);
-                }
-                for (t, &[a, b, c]) in mesh.faces.iter().enumerate() {
+                let grad = face_gradient(mesh, &geo, &w);
+                for (t, slot) in pat.slot.iter().enumerate() {
                     let rot = cross(geo.normal[t], grad[t]);
                     let bw = &geo.bw[t];
-                    let (s0, s1, s2) = (dot(bw[0], rot), dot(bw[1], rot), dot(bw[2], rot));
-                    let (pa, pb, pc) = (phit.col_as_slice(a), phit.col_as_slice(b), phit.col_as_slice(c));
-                    for (((o, &x), &y), &z) in t_blk.iter_mut().zip(pa).zip(pb).zip(pc) {
-                        *o = s0 * x + s1 * y + s2 * z;
-                    }
-                    for v in [a, b, c] {
-                        for (o, &x) in zt.col_as_slice_mut(v).iter_mut().zip(t_blk.iter()) {
-                            *o += x;
-                        }
+                    let s = [dot(bw[0], rot), dot(bw[1], rot), dot(bw[2], rot)];
+                    for (e, &sl) in slot.iter().enumerate() {
+                        vals[sl as usize * g + q] += s[e % 3];
                     }
                 }
-                let mut ot = Mat::<f64>::zeros(k, k);
-                matmul(ot.as_mut(), Accum::Replace, zt.as_ref(), phi, sign, faer::Par::Seq);
-                ot.transpose().to_owned()
-            },
-        )
-        .collect()
+            }
+            let mut z = vec![0.0; gk * BLOCK.min(n)];
+            let mut ot = Mat::<f64>::zeros(gk, k);
+            let mut v0 = 0;
+            while v0 < n {
+                let b = BLOCK.min(n - v0);
+                weighted_rows(&vals, g, &pat.start[v0..v0 + b + 1], &pat.col, &phit, k, &mut z);
+                let zb = MatRef::from_column_major_slice(&z[..gk * b], gk, b);
+                matmul(ot.as_mut(), Accum::Add, zb, phi.subrows(v0, b), sign, faer::Par::Seq);
+                v0 += b;
+            }
+            (0..g).map(|q| ot.as_ref().subrows(q * k, k).transpose().to_owned()).collect()
+        })
+        .collect();
+    per_group.into_iter().flatten().collect()
 }
 
 /// The full (n x n) operator of pyFM's `get_orientation_op` applied to g, for tests:
@@ -194,18 +296,24 @@ mod tests {
     fn reduced_ops_equal_projection_of_full_operator() {
         // A flat grid with 3 basis functions, and a bent one with 19 and varying normals; both
         // orientations.
-        for (nx, ny, k, bend) in [(5, 4, 3, 0.0), (9, 7, 19, 0.3)] {
+        // The last case has an isolated vertex (a zero row of W) and, with 6 descriptors, a
+        // group of 4 and one of 2.
+        for (nx, ny, k, bend, isolated, r) in [(5, 4, 3, 0.0, false, 2), (9, 7, 19, 0.3, false, 2), (6, 5, 8, 0.2, true, 6)] {
             let mut m = grid(nx, ny);
+            if isolated {
+                m.vertices.push([5.0, 5.0, 1.0]);
+            }
             for p in &mut m.vertices {
                 p[2] = bend * (3.0 * p[0]).sin() * (2.0 * p[1]).cos();
             }
             let n = m.n_vertices();
             let phi = Mat::from_fn(n, k, |i, c| ((i * (c + 2)) as f64 * 0.37).sin());
-            let ws = Mat::from_fn(n, 2, |i, j| ((i + 3 * j) as f64 * 0.21).cos());
+            let ws = Mat::from_fn(n, r, |i, j| ((i + 3 * j) as f64 * 0.21).cos());
             for sign in [1.0, -1.0] {
                 let ops = reduced_orientation_ops(&m, phi.as_ref(), ws.as_ref(), sign);
                 let area = vec![1.0; n]; // unit areas: Phi^T diag(area) O Phi = Phi^T W Phi
-                for j in 0..2 {
+                assert_eq!(ops.len(), r);
+                for j in 0..r {
                     let w: Vec<f64> = (0..n).map(|i| ws[(i, j)]).collect();
                     for c in 0..k {
                         let pk: Vec<f64> = (0..n).map(|i| phi[(i, c)]).collect();

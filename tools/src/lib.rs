@@ -141,18 +141,60 @@ pub fn read_matrix(path: &str) -> Result<Mat<f64>> {
 /// Like [`read_matrix`], also telling whether the input was a 1-D `.npy` array (so a tool can
 /// write its result back with the same dimensionality).
 pub fn read_matrix_1d(path: &str) -> Result<(Mat<f64>, bool)> {
-    let bytes = read_input(path)?;
+    matrix_from_bytes(&read_input(path)?, path)
+}
+
+/// [`read_matrix_1d`] of bytes read from `path`.
+fn matrix_from_bytes(bytes: &[u8], path: &str) -> Result<(Mat<f64>, bool)> {
     let name = display_name(path);
-    if fmcore::array_io::is_npy(&bytes) {
+    if fmcore::array_io::is_npy(bytes) {
         // Straight from the bytes into the columns (one pass; see read_npy_mat).
-        let m = fmcore::array_io::read_npy_mat(&bytes, "array").map_err(|e| e.context(name))?;
+        let m = fmcore::array_io::read_npy_mat(bytes, "array").map_err(|e| e.context(name))?;
         fmcore::array_io::check_finite_mat(m.as_ref(), "array").map_err(|e| e.context(name))?;
-        return Ok((m, fmcore::array_io::npy_ndim(&bytes) == Some(1)));
+        return Ok((m, fmcore::array_io::npy_ndim(bytes) == Some(1)));
     }
-    let arr = parse_text_matrix(&bytes).map_err(|e| e.context(name))?;
+    let arr = parse_text_matrix(bytes).map_err(|e| e.context(name))?;
     check_finite(&arr.data, "array").map_err(|e| e.context(name))?;
     let one_d = arr.ndim() == 1;
     Ok((arr.to_mat("array").map_err(|e| e.context(name))?, one_d))
+}
+
+/// A matrix input used in place when it can be: a 2-D f64 `.npy` file is viewed in its mapped
+/// pages ([`fmcore::array_io::npy_mat_layout`]; row-major for C order) instead of converted into
+/// fresh memory (for a 4 MB descriptor file, some 1000 first-touched pages and a copy); anything
+/// else is read as [`read_matrix`] does.
+pub struct MatInput {
+    bytes: Input,
+    layout: Option<fmcore::array_io::NpyMatLayout>,
+    owned: Mat<f64>,
+}
+
+impl MatInput {
+    pub fn view(&self) -> MatRef<'_, f64> {
+        match &self.layout {
+            Some(l) => l.view(&self.bytes),
+            None => self.owned.as_ref(),
+        }
+    }
+
+    /// Replace the matrix by `m` (e.g. with columns appended).
+    pub fn replace(&mut self, m: Mat<f64>) {
+        (self.layout, self.owned) = (None, m);
+    }
+}
+
+/// [`read_matrix`] as a [`MatInput`] (same checks and messages).
+pub fn read_matrix_in_place(path: &str) -> Result<MatInput> {
+    let bytes = read_input(path)?;
+    if fmcore::array_io::is_npy(&bytes) {
+        match fmcore::array_io::npy_mat_layout(&bytes, "array") {
+            Some(Ok(l)) => return Ok(MatInput { bytes, layout: Some(l), owned: Mat::zeros(0, 0) }),
+            Some(Err(e)) => return Err(e.context(display_name(path))),
+            None => {}
+        }
+    }
+    let (owned, _) = matrix_from_bytes(&bytes, path)?;
+    Ok(MatInput { bytes, layout: None, owned })
 }
 
 /// A 1-D integer vector from `.npy` or text (one or more integers per line).

@@ -2,14 +2,14 @@
 //! `FunctionalMapping.fit`). The maths is in fmcore::fmap_solve.
 
 use clap::Parser;
-use faer::Mat;
+use faer::{Mat, MatRef};
 use fmcore::descriptors::{self as ds, Kind};
 use fmcore::error::{FmError, Result};
 use fmcore::fmap_solve::{self as fs, Init, Method, ShapeData, SolveOptions, Weights};
 use fmcore::formats::Spectrum;
 use fmcore::Mesh;
 use fmtools::{
-    check_binary_stdout, display_name, read_index_vec, read_matrix, read_mesh, read_spectrum_first, run, warn, write_atomic,
+    check_binary_stdout, display_name, read_index_vec, read_matrix, read_matrix_in_place, read_mesh, read_spectrum_first, run, warn, write_atomic,
     write_matrix, CommonArgs,
 };
 use std::path::Path;
@@ -112,9 +112,10 @@ struct Args {
     /// L-BFGS stop: max |gradient| (pyFM/SciPy use 1e-5; tighter here so the energy is never above pyFM's).
     #[arg(long, default_value_t = 1e-6, value_name = "TOL")]
     pgtol: f64,
-    /// Drop descriptor recombinations with singular value below TOL * the largest (exact
-    /// up to TOL^2 relative in the operator energies; 0 keeps all).
-    #[arg(long, default_value_t = 1e-7, value_name = "TOL")]
+    /// Drop descriptor recombinations with singular value below TOL * the largest (TOL / 10
+    /// for the orientation operators): the operator energies change by about TOL^2 relative,
+    /// the minimiser far less; 0 keeps all.
+    #[arg(long, default_value_t = 3e-6, value_name = "TOL")]
     reduce_tol: f64,
     /// L-BFGS iteration limit.
     #[arg(long, default_value_t = 20000, value_name = "N")]
@@ -129,7 +130,7 @@ struct Args {
     common: CommonArgs,
 }
 
-fn hstack(a: &Mat<f64>, b: &Mat<f64>) -> Mat<f64> {
+fn hstack(a: MatRef<'_, f64>, b: &Mat<f64>) -> Mat<f64> {
     let ca = a.ncols();
     Mat::from_fn(a.nrows(), ca + b.ncols(), |i, j| if j < ca { a[(i, j)] } else { b[(i, j - ca)] })
 }
@@ -191,9 +192,11 @@ fn main() {
                 return Err(FmError::input(format!("{name}: k = {k} but only {} eigenpairs are stored", s.k())));
             }
         }
-        let mut d1 = read_matrix(&args.descr1)?;
-        let mut d2 = read_matrix(&args.descr2)?;
+        // The descriptors are used in place (a view of the mapped .npy, no copy).
+        let mut d1 = read_matrix_in_place(&args.descr1)?;
+        let mut d2 = read_matrix_in_place(&args.descr2)?;
         for (d, s, path, sname) in [(&d1, &s1, &args.descr1, &n1s), (&d2, &s2, &args.descr2, &n2s)] {
+            let d = d.view();
             if d.nrows() != s.n() {
                 return Err(FmError::input(format!(
                     "{}: {} descriptor rows but {sname} has {} vertices",
@@ -203,13 +206,13 @@ fn main() {
                 )));
             }
         }
-        if d1.ncols() != d2.ncols() {
+        if d1.view().ncols() != d2.view().ncols() {
             return Err(FmError::input(format!(
                 "{}: {} descriptor columns but {} has {}",
                 display_name(&args.descr2),
-                d2.ncols(),
+                d2.view().ncols(),
                 display_name(&args.descr1),
-                d1.ncols()
+                d1.view().ncols()
             )));
         }
         // Landmarks enter as landmark kernel descriptors (pyFM preprocess(landmarks=...)).
@@ -237,7 +240,8 @@ fn main() {
                 let mut l = ds::landmark_signature(kind, &s.evals[..k], s.evecs.as_ref().subcols(0, k), lm, args.lm_n)
                     .map_err(|e| e.context(name))?;
                 ds::normalize_columns(&mut l, &s.mass).map_err(|e| e.context(name))?;
-                *d = hstack(d, &l);
+                let joined = hstack(d.view(), &l);
+                d.replace(joined);
             }
         }
         let m1 = shape_mesh(&s1, &args.mesh1, &n1s)?;
@@ -282,8 +286,8 @@ fn main() {
             init_c,
             ..SolveOptions::default()
         };
-        let sh1 = ShapeData { evals: &s1.evals, evecs: s1.evecs.as_ref(), mass: &s1.mass, descr: d1.as_ref(), mesh: m1.as_ref() };
-        let sh2 = ShapeData { evals: &s2.evals, evecs: s2.evecs.as_ref(), mass: &s2.mass, descr: d2.as_ref(), mesh: m2.as_ref() };
+        let sh1 = ShapeData { evals: &s1.evals, evecs: s1.evecs.as_ref(), mass: &s1.mass, descr: d1.view(), mesh: m1.as_ref() };
+        let sh2 = ShapeData { evals: &s2.evals, evecs: s2.evecs.as_ref(), mass: &s2.mass, descr: d2.view(), mesh: m2.as_ref() };
         let t0 = std::time::Instant::now();
         let sol = fs::solve(&sh1, &sh2, k1, k2, &opts)?;
         let secs = t0.elapsed().as_secs_f64();
@@ -291,7 +295,7 @@ fn main() {
             warn(TOOL, args.common.quiet, &format!("solver did not converge ({})", sol.message));
         }
         let report = serde_json::json!({
-            "k1": k1, "k2": k2, "n_descr": d1.ncols(), "rank": sol.rank,
+            "k1": k1, "k2": k2, "n_descr": d1.view().ncols(), "rank": sol.rank, "rank_orient": sol.rank_orient,
             "weights": {"descr": args.w_descr, "lap": args.w_lap, "dcomm": args.w_dcomm, "orient": w_orient},
             "mu": sol.mu, "terms": {"descr": sol.terms[0], "lap": sol.terms[1], "dcomm": sol.terms[2], "orient": sol.terms[3]},
             "energy": sol.energy, "method": sol.method, "iterations": sol.n_iter, "evaluations": sol.n_eval,
