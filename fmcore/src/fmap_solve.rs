@@ -267,9 +267,10 @@ pub fn multiplication_ops(phi: MatRef<'_, f64>, mass: &[f64], w: MatRef<'_, f64>
     let (n, k, r) = (phi.nrows(), phi.ncols(), w.ncols());
     let nk = k * (k + 1) / 2;
     let mut q = Mat::<f64>::zeros(nk, r);
-    // Rows per chunk: the chunk of products (block x k(k+1)/2) stays in cache (1024 rows: 10 MB at
-    // k = 50, 25 vs 18 ms for both shapes).
-    let block = 256;
+    // Rows per chunk: the chunk of products (block x k(k+1)/2, 650 KB at k = 50) stays in the
+    // 2 MB L2 (fm-solve on FAUST_r 002-007, pyFM's weights, median of 20 interleaved runs:
+    // 56 ms with 64 rows, 60 with 128, 61 with 256, 68 with 512; 32 to 96 rows within noise).
+    let block = 64;
     let mut start = 0;
     let mut pbuf = Mat::<f64>::zeros(block.min(n), nk);
     while start < n {
@@ -441,16 +442,34 @@ impl Family {
     }
 }
 
-/// Scratch for [`Quadratic::eval`]: for each family and each half of its blocks, Z (r k2 x k1)
-/// and its horizontal restack (k2 x r k1); and the second half's output.
+/// Per family, Z (r k2 x k1) and its horizontal restack (k2 x r k1), for [`Quadratic::cross_half`].
+type CrossBufs = Vec<(Mat<f64>, Mat<f64>)>;
+
+/// A message to the [`CrossHelper`]: C and the buffer for its half of the cross terms.
+type CrossJob = (Mat<f64>, Mat<f64>);
+
+/// The second thread of an L-BFGS run: it computes the second half of the cross terms of each
+/// evaluation, spinning on its channel in between. (A sleeping thread takes from 50 us to 3 ms to
+/// wake on the 2-vCPU machines we measure on, as long as a whole evaluation.) Dropping the
+/// sender ends it.
+struct CrossHelper {
+    to: std::sync::mpsc::Sender<CrossJob>,
+    from: std::sync::mpsc::Receiver<CrossJob>,
+    /// C's copy and the output buffer, while no job is out.
+    idle: Option<CrossJob>,
+}
+
+/// Scratch for [`Quadratic::eval`]: the buffers of the two halves of the cross terms and the
+/// second half's output; the helper thread, if any, holds its own.
 struct EvalBufs {
-    halves: [Vec<(Mat<f64>, Mat<f64>)>; 2],
+    halves: [CrossBufs; 2],
     out2: Mat<f64>,
+    helper: Option<CrossHelper>,
 }
 
 impl Default for EvalBufs {
     fn default() -> Self {
-        EvalBufs { halves: [Vec::new(), Vec::new()], out2: Mat::zeros(0, 0) }
+        EvalBufs { halves: [Vec::new(), Vec::new()], out2: Mat::zeros(0, 0), helper: None }
     }
 }
 
@@ -506,39 +525,41 @@ impl Quadratic {
             }
         }
         if bufs.halves[0].len() != self.fams.len() || bufs.out2.nrows() != k2 || bufs.out2.ncols() != k1 {
-            for h in 0..2 {
-                bufs.halves[h] = self.fams.iter().map(|f| (Mat::zeros(f.r * k2, k1), Mat::zeros(k2, f.r * k1))).collect();
-            }
+            bufs.halves = [self.cross_bufs(), self.cross_bufs()];
             bufs.out2 = Mat::zeros(k2, k1);
         }
-        // The cross terms, the first half of each family's blocks into g and the second into
-        // out2, side by side when there is enough work (about 4 r k^3 flops per family and
-        // direction). The split depends only on the sizes, so the sums are the same on any
-        // number of threads.
-        let half = |h: usize, out: &mut Mat<f64>, bufs: &mut Vec<(Mat<f64>, Mat<f64>)>| {
-            for (f, (zb, zh)) in self.fams.iter().zip(bufs.iter_mut()) {
-                let blocks = if h == 0 { 0..f.r / 2 } else { f.r / 2..f.r };
-                if f.symmetric {
-                    f.cross_into(c, out, -2.0, false, blocks, zb, zh);
-                } else {
-                    f.cross_into(c, out, -1.0, false, blocks.clone(), zb, zh);
-                    f.cross_into(c, out, -1.0, true, blocks, zb, zh);
+        // The cross terms: the first half of each family's blocks into g, the second into out2,
+        // by the helper thread when there is one. The split depends only on the sizes, so the
+        // sums are the same on any number of threads.
+        match bufs.helper.as_mut().and_then(|h| h.idle.take().map(|job| (h, job))) {
+            Some((h, (mut cc, out))) => {
+                cc.copy_from(c);
+                h.to.send((cc, out)).expect("the cross-term helper is alive while its sender is");
+                self.cross_half(0, c, g, &mut bufs.halves[0]);
+                let done = loop {
+                    match h.from.try_recv() {
+                        Ok(job) => break job,
+                        Err(std::sync::mpsc::TryRecvError::Empty) => std::hint::spin_loop(),
+                        Err(e) => panic!("the cross-term helper stopped: {e}"),
+                    }
+                };
+                for j in 0..k1 {
+                    for i in 0..k2 {
+                        g[(i, j)] += done.1[(i, j)];
+                    }
                 }
+                h.idle = Some(done);
             }
-        };
-        let work: usize = self.fams.iter().map(|f| f.r * k1 * k2 * (k1 + k2) * if f.symmetric { 1 } else { 2 }).sum();
-        let [b0, b1] = &mut bufs.halves;
-        let out2 = &mut bufs.out2;
-        out2.fill(0.0);
-        if work >= 1 << 21 {
-            rayon::join(|| half(0, g, b0), || half(1, out2, b1));
-        } else {
-            half(0, g, b0);
-            half(1, out2, b1);
-        }
-        for j in 0..k1 {
-            for i in 0..k2 {
-                g[(i, j)] += out2[(i, j)];
+            None => {
+                self.cross_half(0, c, g, &mut bufs.halves[0]);
+                let out2 = &mut bufs.out2;
+                out2.fill(0.0);
+                self.cross_half(1, c, out2, &mut bufs.halves[1]);
+                for j in 0..k1 {
+                    for i in 0..k2 {
+                        g[(i, j)] += out2[(i, j)];
+                    }
+                }
             }
         }
         // E = 1/2 <C, G - R> + c0 (quadratic: G = H C - R).
@@ -549,6 +570,63 @@ impl Quadratic {
             }
         }
         0.5 * e + self.c0
+    }
+
+    fn cross_bufs(&self) -> CrossBufs {
+        self.fams.iter().map(|f| (Mat::zeros(f.r * self.k2, self.k1), Mat::zeros(self.k2, f.r * self.k1))).collect()
+    }
+
+    /// out += half h (0: the first r/2 blocks of each family, 1: the others) of `-cross(C)`.
+    fn cross_half(&self, h: usize, c: MatRef<'_, f64>, out: &mut Mat<f64>, bufs: &mut CrossBufs) {
+        for (f, (zb, zh)) in self.fams.iter().zip(bufs.iter_mut()) {
+            let blocks = if h == 0 { 0..f.r / 2 } else { f.r / 2..f.r };
+            if f.symmetric {
+                f.cross_into(c, out, -2.0, false, blocks, zb, zh);
+            } else {
+                f.cross_into(c, out, -1.0, false, blocks.clone(), zb, zh);
+                f.cross_into(c, out, -1.0, true, blocks, zb, zh);
+            }
+        }
+    }
+
+    /// Multiply-adds of one evaluation's cross terms (about 2 r k1 k2 (k1 + k2) per family and
+    /// direction).
+    fn cross_work(&self) -> usize {
+        self.fams.iter().map(|f| f.r * self.k1 * self.k2 * (self.k1 + self.k2) * if f.symmetric { 1 } else { 2 }).sum()
+    }
+
+    /// Run `body` with `bufs` given a [`CrossHelper`] on a scoped thread when there are several
+    /// threads and the cross terms are worth splitting (above ~2M multiply-adds).
+    fn with_helper<R>(&self, bufs: &mut EvalBufs, body: impl FnOnce(&mut EvalBufs) -> R) -> R {
+        if rayon::current_num_threads() < 2 || self.cross_work() < 1 << 21 {
+            return body(bufs);
+        }
+        let (to_helper, jobs) = std::sync::mpsc::channel::<CrossJob>();
+        let (results, from_helper) = std::sync::mpsc::channel::<CrossJob>();
+        std::thread::scope(|scope| {
+            scope.spawn(move || {
+                let mut own = self.cross_bufs();
+                loop {
+                    match jobs.try_recv() {
+                        Ok((cc, mut out)) => {
+                            out.fill(0.0);
+                            self.cross_half(1, cc.as_ref(), &mut out, &mut own);
+                            if results.send((cc, out)).is_err() {
+                                return;
+                            }
+                        }
+                        Err(std::sync::mpsc::TryRecvError::Empty) => std::hint::spin_loop(),
+                        Err(std::sync::mpsc::TryRecvError::Disconnected) => return,
+                    }
+                }
+            });
+            let idle = Some((Mat::zeros(self.k2, self.k1), Mat::zeros(self.k2, self.k1)));
+            bufs.helper = Some(CrossHelper { to: to_helper, from: from_helper, idle });
+            let r = body(bufs);
+            // Dropping the sender stops the helper; the scope then joins it.
+            bufs.helper = None;
+            r
+        })
     }
 
     /// Diagonal of the Hessian (a Jacobi preconditioner; the solver uses the Sylvester one).
@@ -721,23 +799,35 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
     if ops {
         let tol_orient = opts.reduce_tol / 3.0;
         let (vr, rel) = reduce_pairs(&g1, &g2, if wo > 0.0 { tol_orient } else { opts.reduce_tol })?;
-        let (w1, w2) = rayon::join(|| mm(s1.descr, vr.as_ref()), || mm(s2.descr, vr.as_ref()));
         lap("reduce", &mut timings);
+        let meshes = match (s1.mesh, s2.mesh) {
+            (Some(a), Some(b)) => Some((a, b)),
+            _ if wo > 0.0 => return Err(FmError::usage("the orientation term needs both meshes")),
+            _ => None,
+        };
         if wc > 0.0 {
             rank = rel.iter().filter(|&&x| x > opts.reduce_tol).count();
-            let (w1, w2) = (w1.subcols(0, rank), w2.subcols(0, rank));
-            (dx, dy) = rayon::join(|| multiplication_ops(phi1, s1.mass, w1), || multiplication_ops(phi2, s2.mass, w2));
         }
         if wo > 0.0 {
-            let (m1, m2) = match (s1.mesh, s2.mesh) {
-                (Some(a), Some(b)) => (a, b),
-                _ => return Err(FmError::usage("the orientation term needs both meshes")),
-            };
-            let sign = if opts.orient_reversing { -1.0 } else { 1.0 };
-            rank_orient = w1.ncols();
-            ox = reduced_orientation_ops(m1, phi1, w1.as_ref(), 1.0);
-            oy = reduced_orientation_ops(m2, phi2, w2.as_ref(), sign);
+            rank_orient = vr.ncols();
         }
+        let sign2 = if opts.orient_reversing { -1.0 } else { 1.0 };
+        // Each shape's operators in one task (one wake-up of the other thread for the phase):
+        // W = D V_r, its multiplication operators (first `rank` columns) and orientation ones.
+        let shape_ops = |s: &ShapeData<'_>, phi: MatRef<'_, f64>, mesh: Option<&Mesh>, sign: f64| {
+            let w = mm(s.descr, vr.as_ref());
+            let x = if rank > 0 { multiplication_ops(phi, s.mass, w.as_ref().subcols(0, rank)) } else { vec![] };
+            let o = match mesh {
+                Some(m) if rank_orient > 0 => reduced_orientation_ops(m, phi, w.as_ref(), sign),
+                _ => vec![],
+            };
+            (x, o)
+        };
+        let ((x1, o1), (x2, o2)) = rayon::join(
+            || shape_ops(s1, phi1, meshes.map(|m| m.0), 1.0),
+            || shape_ops(s2, phi2, meshes.map(|m| m.1), sign2),
+        );
+        (dx, dy, ox, oy) = (x1, x2, o1, o2);
         lap("operators", &mut timings);
     }
     let mask = if opts.resolvent {
@@ -790,16 +880,6 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
                 return Err(FmError::numeric("closed form: a row system is singular (w_lap = 0 with too few descriptors?); use L-BFGS"));
             }
             let n = k1 * k2;
-            let fg = |x: &[f64], gr: &mut [f64]| -> f64 {
-                let cm = MatRef::from_column_major_slice(x, k2, k1);
-                let e = quad.eval(cm, &mut g, &mut bufs);
-                for j in 0..k1 {
-                    for i in 0..k2 {
-                        gr[j * k2 + i] = if j == 0 { 0.0 } else { g[(i, j)] };
-                    }
-                }
-                e
-            };
             // Preconditioner: the Hessian's diagonal in the eigenbases of Q1, Q2
             // (Q1 = U1 L1 U1^T, Q2 = U2 L2 U2^T): P^-1 R = U2 [(U2^T R U1) ./ den] U1^T, first
             // column kept at 0.
@@ -833,7 +913,19 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
                 refresh: 50,
             };
             let x0v: Vec<f64> = (0..n).map(|t| x0[(t % k2, t / k2)]).collect();
-            let rep = lbfgs::minimize(fg, x0v, pre, &lopts);
+            let rep = quad.with_helper(&mut bufs, |bufs| {
+                let fg = |x: &[f64], gr: &mut [f64]| -> f64 {
+                    let cm = MatRef::from_column_major_slice(x, k2, k1);
+                    let e = quad.eval(cm, &mut g, bufs);
+                    for j in 0..k1 {
+                        for i in 0..k2 {
+                            gr[j * k2 + i] = if j == 0 { 0.0 } else { g[(i, j)] };
+                        }
+                    }
+                    e
+                };
+                lbfgs::minimize(fg, x0v, pre, &lopts)
+            });
             let c = Mat::from_fn(k2, k1, |i, j| rep.x[j * k2 + i]);
             (c, "l-bfgs", rep.n_iter, rep.n_eval, rep.converged, rep.message.to_string())
         }

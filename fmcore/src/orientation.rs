@@ -65,15 +65,19 @@ impl FaceGeometry {
 
 /// Per-face gradient of a vertex function (pyFM's non-symmetric `grad_f`), (m, 3).
 pub fn face_gradient(mesh: &Mesh, geo: &FaceGeometry, f: &[f64]) -> Vec<[f64; 3]> {
-    mesh.faces
-        .iter()
-        .enumerate()
-        .map(|(t, &[a, b, c])| {
-            let (d2, d3) = (f[b] - f[a], f[c] - f[a]);
-            let (u, v) = (geo.g2[t], geo.g3[t]);
-            [d2 * u[0] + d3 * v[0], d2 * u[1] + d3 * v[1], d2 * u[2] + d3 * v[2]]
-        })
-        .collect()
+    let mut out = Vec::with_capacity(mesh.n_faces());
+    face_gradient_into(mesh, geo, f, &mut out);
+    out
+}
+
+/// [`face_gradient`] into a reused vector.
+pub fn face_gradient_into(mesh: &Mesh, geo: &FaceGeometry, f: &[f64], out: &mut Vec<[f64; 3]>) {
+    out.clear();
+    out.extend(mesh.faces.iter().enumerate().map(|(t, &[a, b, c])| {
+        let (d2, d3) = (f[b] - f[a], f[c] - f[a]);
+        let (u, v) = (geo.g2[t], geo.g3[t]);
+        [d2 * u[0] + d3 * v[0], d2 * u[1] + d3 * v[1], d2 * u[2] + d3 * v[2]]
+    }));
 }
 
 /// The vertex-vertex pattern of `W(f)` (CSR): row v lists the vertices sharing a face with v,
@@ -188,18 +192,24 @@ pub fn reduced_orientation_ops(mesh: &Mesh, phi: MatRef<'_, f64>, ws: MatRef<'_,
         }
     }
     let groups: Vec<usize> = (0..r).step_by(GROUP).collect();
+    // Buffers per worker, reused from group to group (fresh pages cost ~1.5 us each, and
+    // concurrent first touches contend in the kernel).
+    let init = || (vec![0.0; nnz * GROUP], vec![0.0; n], Vec::with_capacity(mesh.n_faces()), vec![0.0; GROUP * k * BLOCK.min(n)]);
+    // At most one piece of the groups per thread, so one set of buffers each.
+    let per_thread = groups.len().div_ceil(rayon::current_num_threads().max(1));
     let per_group: Vec<Vec<Mat<f64>>> = groups
         .into_par_iter()
-        .map(|j0| {
+        .with_min_len(per_thread.max(1))
+        .map_init(init, |(vals, w, grad, z), j0| {
             let g = GROUP.min(r - j0);
             let gk = g * k;
-            let mut vals = vec![0.0; nnz * g];
-            let mut w = vec![0.0; n];
+            let vals = &mut vals[..nnz * g];
+            vals.iter_mut().for_each(|x| *x = 0.0);
             for q in 0..g {
                 for (i, x) in w.iter_mut().enumerate() {
                     *x = ws[(i, j0 + q)];
                 }
-                let grad = face_gradient(mesh, &geo, &w);
+                face_gradient_into(mesh, &geo, w, grad);
                 for (t, slot) in pat.slot.iter().enumerate() {
                     let rot = cross(geo.normal[t], grad[t]);
                     let bw = &geo.bw[t];
@@ -209,12 +219,11 @@ pub fn reduced_orientation_ops(mesh: &Mesh, phi: MatRef<'_, f64>, ws: MatRef<'_,
                     }
                 }
             }
-            let mut z = vec![0.0; gk * BLOCK.min(n)];
             let mut ot = Mat::<f64>::zeros(gk, k);
             let mut v0 = 0;
             while v0 < n {
                 let b = BLOCK.min(n - v0);
-                weighted_rows(&vals, g, &pat.start[v0..v0 + b + 1], &pat.col, &phit, k, &mut z);
+                weighted_rows(vals, g, &pat.start[v0..v0 + b + 1], &pat.col, &phit, k, z);
                 let zb = MatRef::from_column_major_slice(&z[..gk * b], gk, b);
                 matmul(ot.as_mut(), Accum::Add, zb, phi.subrows(v0, b), sign, faer::Par::Seq);
                 v0 += b;

@@ -109,7 +109,8 @@ pub fn read_input(path: &str) -> Result<Input> {
             // SAFETY: a private read-only map. Were another process to truncate the file while we
             // read it, the access would fault (as for any tool that maps its input); writers of
             // our formats replace files by rename, which leaves a mapped file intact.
-            if let Ok(map) = unsafe { memmap2::Mmap::map(&file) } {
+            // Populated: the pages are mapped in one call rather than fault by fault.
+            if let Ok(map) = unsafe { memmap2::MmapOptions::new().populate().map(&file) } {
                 return Ok(Input::Mapped(map));
             }
         }

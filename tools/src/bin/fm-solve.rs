@@ -182,8 +182,9 @@ fn main() {
         // Only the eigenpairs used are read: k1 / k2, and the landmark kernels' (at most 128
         // unless --lm-k says otherwise).
         let lm = if args.landmarks1.is_some() { args.lm_k.unwrap_or(128) } else { 0 };
-        let s1 = read_spectrum_first(&args.s1, k1.max(lm))?;
-        let s2 = read_spectrum_first(&args.s2, k2.max(lm))?;
+        // The two shapes' inputs are independent: read side by side (errors in argument order).
+        let (s1, s2) = rayon::join(|| read_spectrum_first(&args.s1, k1.max(lm)), || read_spectrum_first(&args.s2, k2.max(lm)));
+        let (s1, s2) = (s1?, s2?);
         for (k, s, name) in [(k1, &s1, &n1s), (k2, &s2, &n2s)] {
             if k < 2 {
                 return Err(FmError::usage("k must be at least 2"));
@@ -193,8 +194,8 @@ fn main() {
             }
         }
         // The descriptors are used in place (a view of the mapped .npy, no copy).
-        let mut d1 = read_matrix_in_place(&args.descr1)?;
-        let mut d2 = read_matrix_in_place(&args.descr2)?;
+        let (d1, d2) = rayon::join(|| read_matrix_in_place(&args.descr1), || read_matrix_in_place(&args.descr2));
+        let (mut d1, mut d2) = (d1?, d2?);
         for (d, s, path, sname) in [(&d1, &s1, &args.descr1, &n1s), (&d2, &s2, &args.descr2, &n2s)] {
             let d = d.view();
             if d.nrows() != s.n() {
