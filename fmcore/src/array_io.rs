@@ -444,6 +444,35 @@ pub fn npy_mat(m: MatRef<'_, f64>) -> Vec<u8> {
     out
 }
 
+/// [`npy_mat`] streamed to `w` without building the file in memory: on little-endian machines the
+/// header and then the contiguous columns in place, in one vectored write where the writer takes
+/// it (a 4 MB descriptor file is then no 1000 fresh pages of buffer and a copy).
+pub fn write_npy_mat(w: &mut impl Write, m: MatRef<'_, f64>) -> std::io::Result<()> {
+    let (r, c) = (m.nrows(), m.ncols());
+    let header = npy_header("<f8", true, &[r, c]);
+    let cols: Option<Vec<&[f64]>> = if cfg!(target_endian = "little") {
+        (0..c).map(|j| m.col(j).try_as_col_major().map(|col| col.as_slice())).collect()
+    } else {
+        None
+    };
+    let Some(cols) = cols else {
+        return w.write_all(&npy_mat(m));
+    };
+    let mut slices: Vec<std::io::IoSlice<'_>> = std::iter::once(std::io::IoSlice::new(&header))
+        .chain(cols.iter().filter(|col| !col.is_empty()).map(|col| std::io::IoSlice::new(bytemuck::cast_slice(col))))
+        .collect();
+    let mut rest = &mut slices[..];
+    while !rest.is_empty() {
+        match w.write_vectored(rest) {
+            Ok(0) => return Err(std::io::Error::new(std::io::ErrorKind::WriteZero, "failed to write the whole array")),
+            Ok(n) => std::io::IoSlice::advance_slices(&mut rest, n),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
+}
+
 // ---------------------------------------------------------------------------------------------
 // NPZ
 
@@ -616,6 +645,45 @@ mod tests {
                 let (m, stored) = read_npy_mat_cols(&bytes, "a", keep).unwrap();
                 assert_eq!((m.shape(), stored), ((r, keep.min(c)), c));
                 assert_eq!(m.as_ref(), full.as_ref().subcols(0, keep.min(c)));
+            }
+        }
+    }
+
+    /// A writer that takes at most `cap` bytes per call (vectored or not), as pipes may.
+    struct Trickle(Vec<u8>, usize);
+
+    impl Write for Trickle {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            let n = buf.len().min(self.1);
+            self.0.extend_from_slice(&buf[..n]);
+            Ok(n)
+        }
+        fn write_vectored(&mut self, bufs: &[std::io::IoSlice<'_>]) -> std::io::Result<usize> {
+            let mut n = 0;
+            for b in bufs {
+                let take = b.len().min(self.1 - n);
+                self.0.extend_from_slice(&b[..take]);
+                n += take;
+                if n == self.1 {
+                    break;
+                }
+            }
+            Ok(n)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn streamed_matrix_file_equals_the_built_one() {
+        let m = Mat::from_fn(37, 5, |i, j| (i * 5 + j) as f64 * 0.5 - 7.0);
+        for view in [m.as_ref(), m.as_ref().transpose(), m.as_ref().subcols(0, 0)] {
+            let want = npy_mat(view);
+            for cap in [1, 7, 100, usize::MAX] {
+                let mut w = Trickle(Vec::new(), cap);
+                write_npy_mat(&mut w, view).unwrap();
+                assert_eq!(w.0, want, "cap {cap}");
             }
         }
     }

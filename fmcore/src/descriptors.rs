@@ -23,7 +23,7 @@
 
 use crate::error::{FmError, Result};
 use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, MatRef};
+use faer::{Accum, Mat, MatRef, Par};
 
 /// The spectral descriptor families.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -157,18 +157,29 @@ pub fn signature(kind: Kind, evals: &[f64], evecs: MatRef<'_, f64>, num: usize) 
     check_spectrum(evals, evecs)?;
     let (cols, w, s) = kernel_weights(kind, evals, num)?;
     let n = evecs.nrows();
-    // D = (Phi o Phi) W, then each column divided by its kernel sum.
-    let sq = Mat::from_fn(n, cols.len(), |i, k| {
-        let v = evecs[(i, cols[k])];
-        v * v
-    });
+    // D = (Phi o Phi) W, then each column divided by its kernel sum; by blocks of rows, so the
+    // squares stay in a small reused buffer instead of an n x K matrix of fresh pages.
+    const BLOCK: usize = 512;
     let mut d = Mat::<f64>::zeros(n, num);
-    matmul(d.as_mut(), Accum::Replace, sq.as_ref(), w.as_ref(), 1.0, par());
-    for j in 0..num {
-        let inv = 1.0 / s[j];
-        for i in 0..n {
-            d[(i, j)] *= inv;
+    let mut sq = Mat::<f64>::zeros(BLOCK.min(n), cols.len());
+    let inv: Vec<f64> = s.iter().map(|&x| 1.0 / x).collect();
+    let mut start = 0;
+    while start < n {
+        let len = BLOCK.min(n - start);
+        for (k, &c) in cols.iter().enumerate() {
+            let src = evecs.col(c).subrows(start, len);
+            for (i, x) in sq.col_as_slice_mut(k)[..len].iter_mut().enumerate() {
+                let v = src[i];
+                *x = v * v;
+            }
         }
+        matmul(d.as_mut().subrows_mut(start, len), Accum::Replace, sq.as_ref().subrows(0, len), w.as_ref(), 1.0, Par::Seq);
+        for (j, &iv) in inv.iter().enumerate() {
+            for x in &mut d.col_as_slice_mut(j)[start..start + len] {
+                *x *= iv;
+            }
+        }
+        start += len;
     }
     Ok(d)
 }

@@ -2,7 +2,7 @@
 //! atomically (temporary file + rename) or to stdout, one error type mapped to exit codes,
 //! thread set-up and progress on stderr. Every tool is a thin shell: parse, read, call fmcore, write.
 
-use fmcore::array_io::{npy_f64, npy_i64, npy_mat, read_npy_i64};
+use fmcore::array_io::{npy_f64, npy_i64, read_npy_i64};
 use fmcore::error::{check_finite, FmError, Result};
 use fmcore::formats::Spectrum;
 use fmcore::Mesh;
@@ -251,22 +251,32 @@ fn parse_text_matrix(bytes: &[u8]) -> Result<fmcore::array_io::Array<f64>> {
 /// `np.save`): it cost 10-30 ms per output file, more than the work of most tools at 5k vertices,
 /// and only matters for a power loss, where the last output may be lost but is never half there.
 pub fn write_output(path: Option<&str>, bytes: &[u8]) -> Result<()> {
+    write_output_with(path, |w| w.write_all(bytes))
+}
+
+/// [`write_output`] of what `fill` writes (streamed: no copy of the whole output in memory).
+pub fn write_output_with(path: Option<&str>, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
     match path {
         None | Some("-") => {
             let mut out = std::io::stdout().lock();
-            out.write_all(bytes).and_then(|_| out.flush()).map_err(|e| FmError::output(format!("stdout: {e}")))
+            fill(&mut out).and_then(|_| out.flush()).map_err(|e| FmError::output(format!("stdout: {e}")))
         }
-        Some(p) => write_atomic(Path::new(p), bytes),
+        Some(p) => write_atomic_with(Path::new(p), fill),
     }
 }
 
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// Write a file by `fill` into a temporary beside it, then rename (never half-written).
+pub fn write_atomic_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let fname = path.file_name().ok_or_else(|| FmError::output(format!("{}: not a file name", path.display())))?;
     let tmp = dir.join(format!(".{}.tmp{}", fname.to_string_lossy(), std::process::id()));
     let res = (|| -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        fill(&mut f)?;
         std::fs::rename(&tmp, path)
     })();
     if let Err(e) = res {
@@ -278,7 +288,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 
 /// Write a matrix as `.npy` (Fortran order).
 pub fn write_matrix(path: Option<&str>, m: MatRef<'_, f64>) -> Result<()> {
-    write_output(path, &npy_mat(m))
+    write_output_with(path, |mut w| fmcore::array_io::write_npy_mat(&mut w, m))
 }
 
 /// Write an index vector as `.npy` int64.
