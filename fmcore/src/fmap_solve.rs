@@ -449,9 +449,11 @@ type CrossBufs = Vec<(Mat<f64>, Mat<f64>)>;
 type CrossJob = (Mat<f64>, Mat<f64>);
 
 /// The second thread of an L-BFGS run: it computes the second half of the cross terms of each
-/// evaluation, spinning on its channel in between. (A sleeping thread takes from 50 us to 3 ms to
-/// wake on the 2-vCPU machines we measure on, as long as a whole evaluation.) Dropping the
-/// sender ends it.
+/// evaluation, polling its channel in between (yielding, so a busy machine's other work still
+/// runs) instead of sleeping on it. With one thread against two, the iterations took 42.5 against
+/// 27.8 ms (FAUST_r 002-007, README weights, medians of 12); the same split through `rayon::join`,
+/// whose workers go to sleep between the evaluations, had shown no gain. Dropping the sender
+/// ends it.
 struct CrossHelper {
     to: std::sync::mpsc::Sender<CrossJob>,
     from: std::sync::mpsc::Receiver<CrossJob>,
@@ -539,7 +541,7 @@ impl Quadratic {
                 let done = loop {
                     match h.from.try_recv() {
                         Ok(job) => break job,
-                        Err(std::sync::mpsc::TryRecvError::Empty) => std::hint::spin_loop(),
+                        Err(std::sync::mpsc::TryRecvError::Empty) => std::thread::yield_now(),
                         Err(e) => panic!("the cross-term helper stopped: {e}"),
                     }
                 };
@@ -615,7 +617,7 @@ impl Quadratic {
                                 return;
                             }
                         }
-                        Err(std::sync::mpsc::TryRecvError::Empty) => std::hint::spin_loop(),
+                        Err(std::sync::mpsc::TryRecvError::Empty) => std::thread::yield_now(),
                         Err(std::sync::mpsc::TryRecvError::Disconnected) => return,
                     }
                 }
