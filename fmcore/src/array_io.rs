@@ -432,21 +432,15 @@ pub fn npy_i64(shape: &[usize], data: &[i64]) -> Vec<u8> {
 
 /// `.npy` bytes of a matrix, written in Fortran order (faer is column-major; numpy reads it as is).
 pub fn npy_mat(m: MatRef<'_, f64>) -> Vec<u8> {
-    let (r, c) = (m.nrows(), m.ncols());
-    let mut out = npy_header("<f8", true, &[r, c]);
-    out.reserve(r * c * 8);
-    for j in 0..c {
-        match m.col(j).try_as_col_major() {
-            Some(col) => extend_le8(&mut out, col.as_slice()),
-            None => m.col(j).iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes())),
-        }
-    }
+    let mut out = Vec::with_capacity(128 + m.nrows() * m.ncols() * 8);
+    write_npy_mat(&mut out, m).expect("writing to memory does not fail");
     out
 }
 
 /// [`npy_mat`] streamed to `w` without building the file in memory: on little-endian machines the
 /// header and then the contiguous columns in place, in one vectored write where the writer takes
-/// it (a 4 MB descriptor file is then no 1000 fresh pages of buffer and a copy).
+/// it (a 4 MB descriptor file is then no 1000 fresh pages of buffer and a copy); otherwise column
+/// by column through a small buffer.
 pub fn write_npy_mat(w: &mut impl Write, m: MatRef<'_, f64>) -> std::io::Result<()> {
     let (r, c) = (m.nrows(), m.ncols());
     let header = npy_header("<f8", true, &[r, c]);
@@ -456,7 +450,14 @@ pub fn write_npy_mat(w: &mut impl Write, m: MatRef<'_, f64>) -> std::io::Result<
         None
     };
     let Some(cols) = cols else {
-        return w.write_all(&npy_mat(m));
+        w.write_all(&header)?;
+        let mut buf = Vec::with_capacity(r * 8);
+        for j in 0..c {
+            buf.clear();
+            m.col(j).iter().for_each(|v| buf.extend_from_slice(&v.to_le_bytes()));
+            w.write_all(&buf)?;
+        }
+        return Ok(());
     };
     let mut slices: Vec<std::io::IoSlice<'_>> = std::iter::once(std::io::IoSlice::new(&header))
         .chain(cols.iter().filter(|col| !col.is_empty()).map(|col| std::io::IoSlice::new(bytemuck::cast_slice(col))))
@@ -676,14 +677,16 @@ mod tests {
     }
 
     #[test]
-    fn streamed_matrix_file_equals_the_built_one() {
+    fn streamed_matrix_file_reads_back_through_any_writer() {
         let m = Mat::from_fn(37, 5, |i, j| (i * 5 + j) as f64 * 0.5 - 7.0);
+        // Contiguous columns (vectored), strided ones (the column buffer), and no columns.
         for view in [m.as_ref(), m.as_ref().transpose(), m.as_ref().subcols(0, 0)] {
-            let want = npy_mat(view);
-            for cap in [1, 7, 100, usize::MAX] {
+            let whole = npy_mat(view);
+            assert_eq!(read_npy_mat(&whole, "m").unwrap(), view.to_owned());
+            for cap in [1, 7, 100] {
                 let mut w = Trickle(Vec::new(), cap);
                 write_npy_mat(&mut w, view).unwrap();
-                assert_eq!(w.0, want, "cap {cap}");
+                assert_eq!(w.0, whole, "cap {cap}");
             }
         }
     }

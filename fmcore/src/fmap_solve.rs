@@ -21,7 +21,7 @@
 //! `cross(C) = sum mu (Y_i^T C X_i + Y_i C X_i^T)`; the cross sums are two stacked GEMMs.
 //! Since `X(d)` and `O(d)` are linear in d, the descriptor pairs are first replaced by an
 //! orthogonal recombination of rank r (the SVD of `[M1^1/2 D1; M2^1/2 D2]`, singular values below
-//! `reduce_tol * s_max` dropped, a tenth of that for the orientation operators):
+//! `reduce_tol * s_max` dropped, a third of that for the orientation operators):
 //! `sum_i ||L(d_i)||^2 = sum_j ||L(w_j)||^2` for any linear L, so the commutativity energies
 //! change by about `(reduce_tol)^2` relative (see [`reduce_pairs`]).
 //!
@@ -30,8 +30,8 @@
 //! `(mu_d A' A'^T + Diag(Lw_i')) c_i'^T = mu_d A' (b_i - C_i0 a_0)^T` (primes: without index 0).
 //! Otherwise L-BFGS ([`crate::lbfgs`]) with the analytic gradient, an exact line search (the energy
 //! is quadratic) and a preconditioner diagonal in the eigenbases of Q1 and Q2 (the Sylvester part
-//! `C -> C Q1 + Q2 C` exactly, the Laplacian and cross terms by their diagonals in that basis),
-//! (see [`sylvester_precond`]).
+//! `C -> C Q1 + Q2 C` exactly, the Laplacian and cross terms by their diagonals in that basis;
+//! see [`eigenbasis_precond`]).
 
 use crate::error::{FmError, Result};
 use crate::lbfgs::{self, LineSearch};
@@ -631,7 +631,7 @@ impl Quadratic {
         })
     }
 
-    /// Diagonal of the Hessian (a Jacobi preconditioner; the solver uses the Sylvester one).
+    /// Diagonal of the Hessian (a Jacobi preconditioner; the solver uses the eigenbasis one).
     #[cfg(test)]
     fn hess_diag(&self) -> Mat<f64> {
         let (k1, k2) = (self.k1, self.k2);
@@ -658,7 +658,7 @@ impl Quadratic {
 /// orientation pairs `Y C X^T + Y^T C X` has the same diagonal). With `mean(Lw)` in place of the
 /// last two terms, FAUST_r 002-007 at k = 50 took 43 and 52 L-BFGS iterations (pyFM's weights,
 /// the README's); with them 23 and 38, to the same energy within 2e-8 relative.
-fn sylvester_precond(q: &Quadratic) -> Option<(Mat<f64>, Mat<f64>, Mat<f64>)> {
+fn eigenbasis_precond(q: &Quadratic) -> Option<EigenbasisPrecond> {
     let (k1, k2) = (q.k1, q.k2);
     let e1 = q.q1.self_adjoint_eigen(Side::Lower).ok()?;
     let e2 = q.q2.self_adjoint_eigen(Side::Lower).ok()?;
@@ -691,7 +691,36 @@ fn sylvester_precond(q: &Quadratic) -> Option<(Mat<f64>, Mat<f64>, Mat<f64>)> {
             den[(i, j)] = den[(i, j)].max(1e-10 * lmax);
         }
     }
-    Some((u1.to_owned(), u2.to_owned(), den))
+    Some(EigenbasisPrecond { u1: u1.to_owned(), u2: u2.to_owned(), den })
+}
+
+/// The preconditioner of [`eigenbasis_precond`]: `Q1 = U1 L1 U1^T`, `Q2 = U2 L2 U2^T` and the
+/// denominators (k2 x k1).
+struct EigenbasisPrecond {
+    u1: Mat<f64>,
+    u2: Mat<f64>,
+    den: Mat<f64>,
+}
+
+impl EigenbasisPrecond {
+    /// `out = P^-1 r = U2 [(U2^T R U1) ./ den] U1^T` for R the (k2 x k1) column-major `r`, first
+    /// column kept at 0 (the fixed column of C).
+    fn apply(&self, r: &[f64], out: &mut [f64]) {
+        let (k2, k1) = self.den.shape();
+        let rm = Mat::from_fn(k2, k1, |i, j| if j == 0 { 0.0 } else { r[j * k2 + i] });
+        let mut t = mm(mm(self.u2.transpose(), rm.as_ref()).as_ref(), self.u1.as_ref());
+        for j in 0..k1 {
+            for i in 0..k2 {
+                t[(i, j)] /= self.den[(i, j)];
+            }
+        }
+        let z = mm(mm(self.u2.as_ref(), t.as_ref()).as_ref(), self.u1.transpose());
+        for j in 0..k1 {
+            for i in 0..k2 {
+                out[j * k2 + i] = if j == 0 { 0.0 } else { z[(i, j)] };
+            }
+        }
+    }
 }
 
 fn op_term(c: MatRef<'_, f64>, x: &[Mat<f64>], y: &[Mat<f64>]) -> f64 {
@@ -795,7 +824,7 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
         rayon::join(|| descriptor_moments(phi1, s1.mass, s1.descr, ops), || descriptor_moments(phi2, s2.mass, s2.descr, ops));
 
     // Operators on the recombined descriptor pairs. The orientation operators involve gradients,
-    // which amplify the dropped combinations: they keep ten times smaller singular values.
+    // which amplify the dropped combinations: they keep singular values down to a third of it.
     let (mut rank, mut rank_orient) = (0, 0);
     let (mut dx, mut dy, mut ox, mut oy) = (vec![], vec![], vec![], vec![]);
     if ops {
@@ -885,26 +914,9 @@ pub fn solve(s1: &ShapeData<'_>, s2: &ShapeData<'_>, k1: usize, k2: usize, opts:
             // Preconditioner: the Hessian's diagonal in the eigenbases of Q1, Q2
             // (Q1 = U1 L1 U1^T, Q2 = U2 L2 U2^T): P^-1 R = U2 [(U2^T R U1) ./ den] U1^T, first
             // column kept at 0.
-            let syl = if opts.precondition { sylvester_precond(&quad) } else { None };
-            let apply = |r: &[f64], out: &mut [f64]| {
-                let (u1, u2, den) = syl.as_ref().unwrap();
-                let mut rm = Mat::from_fn(k2, k1, |i, j| if j == 0 { 0.0 } else { r[j * k2 + i] });
-                let t = mm(u2.transpose(), rm.as_ref());
-                let mut t = mm(t.as_ref(), u1.as_ref());
-                for j in 0..k1 {
-                    for i in 0..k2 {
-                        t[(i, j)] /= den[(i, j)];
-                    }
-                }
-                let z = mm(u2.as_ref(), t.as_ref());
-                rm = mm(z.as_ref(), u1.transpose());
-                for j in 0..k1 {
-                    for i in 0..k2 {
-                        out[j * k2 + i] = if j == 0 { 0.0 } else { rm[(i, j)] };
-                    }
-                }
-            };
-            let pre: Option<lbfgs::Precond<'_>> = if syl.is_some() { Some(&apply) } else { None };
+            let pc = if opts.precondition { eigenbasis_precond(&quad) } else { None };
+            let apply = |r: &[f64], out: &mut [f64]| pc.as_ref().expect("only passed when built").apply(r, out);
+            let pre: Option<lbfgs::Precond<'_>> = if pc.is_some() { Some(&apply) } else { None };
             let lopts = lbfgs::Options {
                 m: 10,
                 pgtol: opts.pgtol,
@@ -1120,7 +1132,7 @@ mod tests {
         let mut seed = 5;
         let (k1, k2) = (7, 6);
         let q = problem(&mut seed, k1, k2, true);
-        let (u1, u2, den) = sylvester_precond(&q).unwrap();
+        let EigenbasisPrecond { u1, u2, den } = eigenbasis_precond(&q).unwrap();
         let (mut g0, mut g1) = (Mat::zeros(k2, k1), Mat::zeros(k2, k1));
         let mut bufs = EvalBufs::default();
         q.eval(Mat::<f64>::zeros(k2, k1).as_ref(), &mut g0, &mut bufs);
@@ -1137,14 +1149,14 @@ mod tests {
         }
     }
 
-    /// The Sylvester-preconditioned L-BFGS reaches the same minimiser as the plain one on a
+    /// The eigenbasis-preconditioned L-BFGS reaches the same minimiser as the plain one on a
     /// problem with all four families, in fewer iterations.
     #[test]
-    fn sylvester_preconditioner_same_optimum() {
+    fn eigenbasis_preconditioner_same_optimum() {
         let mut seed = 11;
         let (k1, k2) = (7, 6);
         let q = problem(&mut seed, k1, k2, true);
-        let syl = sylvester_precond(&q).unwrap();
+        let pc = eigenbasis_precond(&q).unwrap();
         let mut g = Mat::zeros(k2, k1);
         let mut bufs = EvalBufs::default();
         let mut run = |pre: bool| {
@@ -1157,22 +1169,7 @@ mod tests {
                 }
                 e
             };
-            let apply = |r: &[f64], out: &mut [f64]| {
-                let (u1, u2, den) = &syl;
-                let rm = Mat::from_fn(k2, k1, |i, j| if j == 0 { 0.0 } else { r[j * k2 + i] });
-                let mut t = mm(mm(u2.transpose(), rm.as_ref()).as_ref(), u1.as_ref());
-                for j in 0..k1 {
-                    for i in 0..k2 {
-                        t[(i, j)] /= den[(i, j)];
-                    }
-                }
-                let z = mm(mm(u2.as_ref(), t.as_ref()).as_ref(), u1.transpose());
-                for j in 0..k1 {
-                    for i in 0..k2 {
-                        out[j * k2 + i] = if j == 0 { 0.0 } else { z[(i, j)] };
-                    }
-                }
-            };
+            let apply = |r: &[f64], out: &mut [f64]| pc.apply(r, out);
             let opts = lbfgs::Options { pgtol: 1e-11, factr: 0.0, line_search: LineSearch::ExactQuadratic, ..Default::default() };
             let mut x0 = vec![0.0; k1 * k2];
             x0[0] = 0.5;

@@ -76,8 +76,8 @@ pub fn read_bytes(path: &str) -> Result<Vec<u8>> {
     Ok(buf)
 }
 
-/// The bytes of an input: a regular file mapped read-only (its pages come from the page cache
-/// as they are touched, instead of a copy into fresh memory: at about 1.5 us per first-touched
+/// The bytes of an input: a regular file mapped read-only (its pages come from the page cache,
+/// mapped in one call, instead of a copy into fresh memory: at about 1.5 us per first-touched
 /// 4 KiB page here, the 2050 pages of an 8 MB spectrum's buffer cost some 3 ms), or stdin and
 /// special files read into memory.
 pub enum Input {
@@ -109,7 +109,9 @@ pub fn read_input(path: &str) -> Result<Input> {
             // SAFETY: a private read-only map. Were another process to truncate the file while we
             // read it, the access would fault (as for any tool that maps its input); writers of
             // our formats replace files by rename, which leaves a mapped file intact.
-            // Populated: the pages are mapped in one call rather than fault by fault.
+            // Populated: the pages are mapped in one call rather than fault by fault (fm-solve's
+            // two spectra read side by side: 6.6 -> 5.1 ms, median of 20; read one after the
+            // other it made no difference).
             if let Ok(map) = unsafe { memmap2::MmapOptions::new().populate().map(&file) } {
                 return Ok(Input::Mapped(map));
             }

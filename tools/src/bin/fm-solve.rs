@@ -112,7 +112,7 @@ struct Args {
     /// L-BFGS stop: max |gradient| (pyFM/SciPy use 1e-5; tighter here so the energy is never above pyFM's).
     #[arg(long, default_value_t = 1e-6, value_name = "TOL")]
     pgtol: f64,
-    /// Drop descriptor recombinations with singular value below TOL * the largest (TOL / 10
+    /// Drop descriptor recombinations with singular value below TOL * the largest (TOL / 3
     /// for the orientation operators): the operator energies change by about TOL^2 relative,
     /// the minimiser far less; 0 keeps all.
     #[arg(long, default_value_t = 3e-6, value_name = "TOL")]
