@@ -188,6 +188,9 @@ impl QueryState {
     pub(crate) fn exact_best(&self, q: &[f64], xr: &[f64], d: usize, n: usize, data_row: impl Fn(u32) -> usize) -> usize {
         if self.overflow || self.cands.is_empty() {
             exact_argmin(q, xr, d, 0..n)
+        } else if let [only] = self.cands[..] {
+            // The argmin is always among the candidates: a single one is the answer.
+            data_row(only.1)
         } else {
             exact_argmin(q, xr, d, self.cands.iter().map(|c| data_row(c.1)))
         }

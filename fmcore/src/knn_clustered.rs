@@ -100,13 +100,13 @@ fn mark_survivors_body(base: f64, ub: f64, s32: &[f32], rad: &[f64], keep: &mut 
 knn::widest_simd!(mark_survivors, mark_survivors_body, (base: f64, ub: f64, s32: &[f32], rad: &[f64], keep: &mut [u8]));
 
 /// Lower bounds on the distances between the query cluster centres `cq` (rows, f64) and the leaf
-/// centres (`cf` (leaves, d + 1) column-major, columns 1.. the f32-rounded centres), row-major
+/// centres (`cf` (leaves, d + 1), columns 1.. the f32-rounded centres), row-major
 /// (query clusters, leaves): one f64 GEMM for d2 = |a|^2 + |b|^2 - 2 a.b, less the rounding bound
 /// of that expansion, which holds for any summation order: each of the three sums is within
 /// gamma_d (|a|^2 + |b|^2) of its value (|a.b| <= (|a|^2 + |b|^2) / 2), so the computed d2 is within
 /// (2 gamma_d + 6 eps)(|a|^2 + |b|^2) <= (2 d + 16) eps (|a|^2 + |b|^2), and sqrt rounds
 /// within 1e-10.
-fn centre_distance_bounds(cq: MatRef<'_, f64>, cf: &Mat<f32>) -> Vec<f64> {
+fn centre_distance_bounds(cq: MatRef<'_, f64>, cf: MatRef<'_, f32>) -> Vec<f64> {
     let (nq, d) = cq.shape();
     let p = cf.nrows();
     let cp = Mat::<f64>::from_fn(p, d, |j, k| cf[(j, k + 1)] as f64);
@@ -326,11 +326,14 @@ struct PreparedQueries {
     mu: Vec<f64>,
     /// (m, k + 1) in query-cluster order, augmented for the scores: [1, -2 (q - mu) as f32].
     qf: Mat<f32>,
-    /// The original queries, row-major (m, k), in their own order (for the exact comparisons).
+    /// The query at each position of the query-cluster order (position -> own index).
+    order: Vec<u32>,
+    /// The original queries, row-major (m, k), in query-cluster order (for the exact
+    /// comparisons; a cluster's rows are contiguous, like every per-query table here).
     qr: Vec<f64>,
     /// Per query cluster, its centre (mean of the members, centred: minus mu), row-major (clusters, k).
     cq: Vec<f64>,
-    /// Per query (own order), sums over its first coordinates, every PREFIX_STRIDE-th prefix
+    /// Per query (query-cluster order), sums over its first coordinates, every PREFIX_STRIDE-th prefix
     /// (m, k / PREFIX_STRIDE + 1): entry b of `qn_pre` is sum_{j < b S} ((q_j - mu_j) as f32)^2
     /// (the f32 norm ||q32||^2), of `rq_pre` sum_{j < b S} (q_j - mu_j - cq_j)^2 (the squared
     /// distance to its cluster's centre). [`PreparedQueries::qn`] and [`PreparedQueries::rq2`]
@@ -355,52 +358,59 @@ impl PreparedQueries {
                 *o = -2.0 * (c[qi as usize] - mu[kk]) as f32;
             }
         });
-        let qr = row_major(queries);
+        let mut qr = vec![0.0f64; m * k];
+        for (row, &qi) in qr.chunks_exact_mut(k.max(1)).zip(&qorder) {
+            for (kk, o) in row.iter_mut().enumerate() {
+                *o = queries[(qi as usize, kk)];
+            }
+        }
         if !qr.iter().all(|v| v.is_finite() && v.abs() < 1e15) {
             return None;
         }
-        let row = |i: usize| &qr[i * k..(i + 1) * k];
+        let row = |t: usize| &qr[t * k..(t + 1) * k];
         let mut cq = vec![0.0f64; qclusters.len() * k];
         let nb = k / PREFIX_STRIDE + 1;
         let (mut qn_pre, mut rq_pre) = (vec![0.0f64; m * nb], vec![0.0f64; m * nb]);
+        let mut t0 = 0;
         for (ci, qs) in qclusters.iter().enumerate() {
+            let span = t0..t0 + qs.len();
+            t0 = span.end;
             let centre = &mut cq[ci * k..(ci + 1) * k];
-            for &qi in qs {
-                for (a, &v) in centre.iter_mut().zip(row(qi as usize)) {
+            for t in span.clone() {
+                for (a, &v) in centre.iter_mut().zip(row(t)) {
                     *a += v;
                 }
             }
             centre.iter_mut().zip(&mu).for_each(|(a, &mm)| *a = *a / qs.len() as f64 - mm);
-            for &qi in qs {
-                let qi = qi as usize;
+            for t in span {
                 let (mut qn, mut rq) = (0.0f64, 0.0f64);
-                for (j, ((&v, &mm), &a)) in row(qi).iter().zip(&mu).zip(centre.iter()).enumerate() {
+                for (j, ((&v, &mm), &a)) in row(t).iter().zip(&mu).zip(centre.iter()).enumerate() {
                     qn += ((v - mm) as f32 as f64).powi(2);
                     rq += (v - mm - a) * (v - mm - a);
                     if (j + 1) % PREFIX_STRIDE == 0 {
-                        qn_pre[qi * nb + (j + 1) / PREFIX_STRIDE] = qn;
-                        rq_pre[qi * nb + (j + 1) / PREFIX_STRIDE] = rq;
+                        qn_pre[t * nb + (j + 1) / PREFIX_STRIDE] = qn;
+                        rq_pre[t * nb + (j + 1) / PREFIX_STRIDE] = rq;
                     }
                 }
             }
         }
-        Some(PreparedQueries { k, mu, qf, qr, cq, qn_pre, rq_pre })
+        Some(PreparedQueries { k, mu, qf, order: qorder, qr, cq, qn_pre, rq_pre })
     }
 
-    /// `table`'s sum for query i over its first d coordinates: the stored prefix at the last
+    /// `table`'s sum for the query at position i over its first d coordinates: the stored prefix at the last
     /// multiple of PREFIX_STRIDE, then the remaining terms `term(j)` in coordinate order.
     fn prefix_sum(&self, table: &[f64], i: usize, d: usize, term: impl Fn(usize) -> f64) -> f64 {
         let b = d / PREFIX_STRIDE;
         (b * PREFIX_STRIDE..d).fold(table[i * (self.k / PREFIX_STRIDE + 1) + b], |s, j| s + term(j))
     }
 
-    /// ||q32||^2 of query i over its first d coordinates (see `qn_pre`).
+    /// ||q32||^2 of the query at position i over its first d coordinates (see `qn_pre`).
     fn qn(&self, i: usize, d: usize) -> f64 {
         let q = self.row(i, d);
         self.prefix_sum(&self.qn_pre, i, d, |j| ((q[j] - self.mu[j]) as f32 as f64).powi(2))
     }
 
-    /// Squared distance of query i (in query cluster ci) to the cluster's centre over the first
+    /// Squared distance of the query at position i (in query cluster ci) to the cluster's centre over the first
     /// d coordinates (see `rq_pre`).
     fn rq2(&self, i: usize, ci: usize, d: usize) -> f64 {
         let (q, c) = (self.row(i, d), &self.cq[ci * self.k..ci * self.k + d]);
@@ -411,7 +421,7 @@ impl PreparedQueries {
         self.qf.nrows()
     }
 
-    /// Query i's first d coordinates.
+    /// The first d coordinates of the query at position i.
     fn row(&self, i: usize, d: usize) -> &[f64] {
         &self.qr[i * self.k..i * self.k + d]
     }
@@ -501,7 +511,14 @@ impl ClusterIndex {
     fn search(&self, xr: &[f64], d: usize, qp: &PreparedQueries, hint: Option<&[usize]>) -> Vec<usize> {
         let n = xr.len() / d;
         let m = qp.nrows();
-        let brute = || knn::nearest_brute(MatRef::from_row_major_slice(xr, n, d), MatRef::from_row_major_slice_with_stride(&qp.qr, m, d, qp.k));
+        let brute = || {
+            let by_position = knn::nearest_brute(MatRef::from_row_major_slice(xr, n, d), MatRef::from_row_major_slice_with_stride(&qp.qr, m, d, qp.k));
+            let mut out = vec![0usize; m];
+            for (&qi, j) in qp.order.iter().zip(by_position) {
+                out[qi as usize] = j;
+            }
+            out
+        };
         if !self.fits(n, m) || n < 2 {
             return brute();
         }
@@ -556,22 +573,22 @@ impl ClusterIndex {
         if stats.iter().any(|s| !(s.max_norm2 <= 1e30)) {
             return brute();
         }
-        // Centres (p, d + 1), column-major, augmented as the data: [||c32||^2, c32].
-        let mut cf = Mat::<f32>::zeros(p, dd);
+        // Centres (p, d + 1), row-major (each query cluster copies the rows it keeps), augmented
+        // as the data: [||c32||^2, c32].
+        let mut cf_rows = vec![0.0f32; p * dd];
         let mut cmax = 0.0f64;
-        for (cc, s) in stats.iter().enumerate() {
+        for (row, s) in cf_rows.chunks_exact_mut(dd).zip(&stats) {
             let cn: f64 = s.centre.iter().map(|&v| v as f64 * v as f64).sum();
-            cf[(cc, 0)] = cn as f32;
+            row[0] = cn as f32;
             cmax = cmax.max(cn);
-            for (k, &v) in s.centre.iter().enumerate() {
-                cf[(cc, k + 1)] = v;
-            }
+            row[1..].copy_from_slice(&s.centre);
         }
+        let cf = MatRef::from_row_major_slice(&cf_rows, p, dd);
         let rad: Vec<f64> = stats.iter().map(|s| s.radius).collect();
         let r = stats.iter().map(|s| s.max_norm2).fold(cmax, f64::max).sqrt();
         let xrow = |j: usize| &xr[j * d..(j + 1) * d];
         let qoff = &self.query_off;
-        let dcp_all = centre_distance_bounds(MatRef::from_row_major_slice_with_stride(&qp.cq, self.queries.len(), d, qp.k), &cf);
+        let dcp_all = centre_distance_bounds(MatRef::from_row_major_slice_with_stride(&qp.cq, self.queries.len(), d, qp.k), cf);
 
         let parts: Vec<Vec<(u32, usize)>> = self
             .queries
@@ -580,25 +597,27 @@ impl ClusterIndex {
             .map(|(ci, qs)| {
                 let c = qs.len();
                 let qblk = qp.qf.as_ref().subrows(qoff[ci], c).subcols(0, dd);
-                let qrow = |qi: usize| qp.row(qi, d);
+                // Per-query tables are read by position in the query-cluster order.
+                let q0 = qoff[ci];
+                let qrow = |i: usize| qp.row(q0 + i, d);
                 // ||q32||^2 (f64 sums of the f32-rounded centred coordinates, as the data's), the
                 // query cluster's centre (centred like the data) and ||q - cq|| for each query, in
                 // f64: the first d coordinates of the tables prepared once.
-                let qn: Vec<f64> = qs.iter().map(|&qi| qp.qn(qi as usize, d)).collect();
-                let rq: Vec<f64> = qs.iter().map(|&qi| qp.rq2(qi as usize, ci, d).sqrt() * (1.0 + 1e-10)).collect();
+                let qn: Vec<f64> = (0..c).map(|i| qp.qn(q0 + i, d)).collect();
+                let rq: Vec<f64> = (0..c).map(|i| qp.rq2(q0 + i, ci, d).sqrt() * (1.0 + 1e-10)).collect();
                 // Lower bounds on ||cq - c_p|| for every leaf.
                 let dcp = &dcp_all[ci * p..(ci + 1) * p];
                 // Upper bounds u(q) on the nearest distance: the exact distance to the hint, or else
                 // to the best member of the leaf nearest to the query cluster's centre.
                 let ub: Vec<f64> = qs
                     .iter()
-                    .map(|&qi| {
-                        let qi = qi as usize;
+                    .enumerate()
+                    .map(|(i, &qi)| {
                         let ub2 = match hint {
-                            Some(h) => sqdist_lanes(qrow(qi), xrow(h[qi])),
+                            Some(h) => sqdist_lanes(qrow(i), xrow(h[qi as usize])),
                             None => {
                                 let p0 = dcp.iter().enumerate().fold((0usize, f64::INFINITY), |b, (pp, &v)| if v < b.1 { (pp, v) } else { b }).0;
-                                order[off[p0]..off[p0 + 1]].iter().map(|&j| sqdist_lanes(qrow(qi), xrow(j as usize))).fold(f64::INFINITY, f64::min)
+                                order[off[p0]..off[p0 + 1]].iter().map(|&j| sqdist_lanes(qrow(i), xrow(j as usize))).fold(f64::INFINITY, f64::min)
                             }
                         };
                         ub2.sqrt() * (1.0 + 1e-10)
@@ -615,16 +634,13 @@ impl ClusterIndex {
                 // ||q - c_p||^2 >= qn + s32 - margin (s32 the f32 score of the augmented GEMM), and
                 // leaf p survives for q iff (both sides >= 0) qn + s32 - margin <= (u(q) + r_p)^2.
                 let ns = sel.len();
-                let mut csel = Mat::<f32>::zeros(ns, dd);
-                for k in 0..dd {
-                    let (src, dst) = (cf.col_as_slice(k), csel.col_as_slice_mut(k));
-                    for (o, &pp) in dst.iter_mut().zip(&sel) {
-                        *o = src[pp];
-                    }
+                let mut csel = Vec::with_capacity(ns * dd);
+                for &pp in &sel {
+                    csel.extend_from_slice(&cf_rows[pp * dd..(pp + 1) * dd]);
                 }
                 let rsel: Vec<f64> = sel.iter().map(|&pp| rad[pp]).collect();
                 let mut g = Mat::<f32>::zeros(ns, c);
-                matmul(g.as_mut(), Accum::Replace, csel.as_ref(), qblk.transpose(), 1.0f32, Par::Seq);
+                matmul(g.as_mut(), Accum::Replace, MatRef::from_row_major_slice(&csel, ns, dd), qblk.transpose(), 1.0f32, Par::Seq);
                 let mut ksel = vec![0u8; ns];
                 for i in 0..c {
                     let base = qn[i] - rounding_window(d, r, qn[i]) as f64 - 8.0 * U32 * qn[i];
@@ -647,7 +663,7 @@ impl ClusterIndex {
                     .map(|(i, &qi)| {
                         let mut st = QueryState::new(rounding_window(d, r, qn[i]));
                         st.scan(sc.col_as_slice(i), 0, &mut mins);
-                        (qi, st.exact_best(qrow(qi as usize), xr, d, n, |t| idx[t as usize] as usize))
+                        (qi, st.exact_best(qrow(i), xr, d, n, |t| idx[t as usize] as usize))
                     })
                     .collect()
             })
@@ -782,16 +798,19 @@ mod tests {
         let qcl = clusters(centred_f32(q.as_ref(), &col_means(q.as_ref())).as_ref(), QUERY_LEAF);
         let qp = PreparedQueries::new(q.as_ref(), &qcl).expect("finite");
         let mu = col_means(q.as_ref());
+        let qoff = offsets(&qcl);
         for (ci, qs) in qcl.iter().enumerate() {
             for d in [0usize, 1, 5, 8, 9, k] {
                 let cq: Vec<f64> = (0..d).map(|j| qs.iter().map(|&i| q[(i as usize, j)]).sum::<f64>() / qs.len() as f64 - mu[j]).collect();
                 assert_eq!(&qp.cq[ci * k..ci * k + d], &cq[..], "cluster {ci}, d {d}");
-                for &i in qs {
+                for (t, &i) in (qoff[ci]..).zip(qs) {
                     let i = i as usize;
+                    assert_eq!(qp.order[t] as usize, i);
+                    assert_eq!(qp.row(t, k), &(0..k).map(|j| q[(i, j)]).collect::<Vec<_>>()[..]);
                     let qn: f64 = (0..d).map(|j| ((q[(i, j)] - mu[j]) as f32 as f64).powi(2)).sum();
                     let rq: f64 = (0..d).map(|j| (q[(i, j)] - mu[j] - cq[j]) * (q[(i, j)] - mu[j] - cq[j])).sum();
-                    assert_eq!(qp.qn(i, d), qn, "query {i}, d {d}");
-                    assert_eq!(qp.rq2(i, ci, d), rq, "query {i}, d {d}");
+                    assert_eq!(qp.qn(t, d), qn, "query {i}, d {d}");
+                    assert_eq!(qp.rq2(t, ci, d), rq, "query {i}, d {d}");
                 }
             }
         }
@@ -818,7 +837,7 @@ mod tests {
         let x = sheet(40, d, 3, 0.0);
         let cf = Mat::<f32>::from_fn(30, d + 1, |j, k| if k == 0 { 0.0 } else { (x[(j, k - 1)] * 3.0 + 0.7) as f32 });
         let cq = Mat::<f64>::from_fn(12, d, |i, k| if i < 4 { cf[(i, k + 1)] as f64 } else { x[(i + 20, k)] * 3.0 + 0.7 + 1e-3 * i as f64 });
-        let b = centre_distance_bounds(cq.as_ref(), &cf);
+        let b = centre_distance_bounds(cq.as_ref(), cf.as_ref());
         for i in 0..12 {
             for j in 0..30 {
                 let exact = (0..d).map(|k| (cq[(i, k)] - cf[(j, k + 1)] as f64).powi(2)).sum::<f64>().sqrt();

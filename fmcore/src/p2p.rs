@@ -154,6 +154,9 @@ pub fn p2p_to_fmap(p2p_21: &[usize], phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64
     let mut pulled = crate::reuse::take(n2 * k1);
     pulled.par_chunks_mut(n2.max(1)).enumerate().for_each(|(k, dst)| {
         let src = crate::knn::col(phi1, k);
+        // One sequential pass first brings the column into cache (every line once, in order),
+        // so the random reads below hit it.
+        std::hint::black_box(src.iter().step_by(8).fold(0.0, |a: f64, &v| a + v));
         for ((o, &j), &m) in dst.iter_mut().zip(p2p_21).zip(mass2) {
             *o = m * src[j];
         }
