@@ -130,6 +130,11 @@ pub fn zoomout(
 /// same (exact) maps; this one is what [`zoomout`] uses.
 pub fn zoomout_index(phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, k_final: usize) -> Option<ClusterIndex> {
     let (d1, d2) = (k_final.min(phi1.ncols()), k_final.min(phi2.ncols()));
+    // The loop's two large buffers at their final sizes, on this thread (the one that will run
+    // the loop): the moved embedding, then the pulled-back basis, share the f64 one; the
+    // search's data table is the f32 one.
+    crate::reuse::prefill::<f64>(&[phi1.nrows().max(phi2.nrows()) * d1.max(d2)]);
+    crate::reuse::prefill::<f32>(&[phi1.nrows() * (d1.max(d2) + 1)]);
     ClusterIndex::for_refinement(phi1.subcols(0, d1), phi2.subcols(0, d2))
 }
 

@@ -49,6 +49,14 @@ pub fn give<T: Pooled>(v: Vec<T>) {
     });
 }
 
+/// Put buffers of these lengths (allocated and written, so their pages are in) into this
+/// thread's pool now, for a loop that will take them later: its first iteration then finds them
+/// ready instead of faulting megabytes in, and buffers that grow per iteration never move.
+pub fn prefill<T: Pooled>(lens: &[usize]) {
+    let bufs: Vec<Vec<T>> = lens.iter().map(|&len| take(len)).collect();
+    bufs.into_iter().for_each(give);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -74,6 +82,22 @@ mod tests {
             give(vec![1.0f64; 10]);
         }
         assert_eq!(f64::with_pool(|p| p.len()), KEEP);
+    }
+
+    #[test]
+    fn prefilled_buffers_are_the_ones_taken_later() {
+        std::thread::spawn(|| {
+            prefill::<f64>(&[5000]);
+            let ptr = f64::with_pool(|p| p[0].as_ptr());
+            // Smaller requests, as a growing loop makes them, take the same block.
+            for len in [1000, 3000, 5000] {
+                let v: Vec<f64> = take(len);
+                assert_eq!((v.len(), v.as_ptr()), (len, ptr));
+                give(v);
+            }
+        })
+        .join()
+        .unwrap();
     }
 
 }
