@@ -461,18 +461,14 @@ struct CrossHelper {
     idle: Option<CrossJob>,
 }
 
-/// Scratch for [`Quadratic::eval`]: the buffers of the two halves of the cross terms and the
-/// second half's output; the helper thread, if any, holds its own.
+/// Scratch for [`Quadratic::eval`]: the buffers of the first half of the cross terms, and of the
+/// second half with its output when this thread computes that half too (no helper thread; a
+/// helper holds its own).
+#[derive(Default)]
 struct EvalBufs {
-    halves: [CrossBufs; 2],
-    out2: Mat<f64>,
+    first: CrossBufs,
+    second: Option<(CrossBufs, Mat<f64>)>,
     helper: Option<CrossHelper>,
-}
-
-impl Default for EvalBufs {
-    fn default() -> Self {
-        EvalBufs { halves: [Vec::new(), Vec::new()], out2: Mat::zeros(0, 0), helper: None }
-    }
 }
 
 /// The quadratic energy in C, ready for evaluation.
@@ -526,18 +522,18 @@ impl Quadratic {
                 g[(i, j)] += self.lw[(i, j)] * c[(i, j)] - self.r[(i, j)];
             }
         }
-        if bufs.halves[0].len() != self.fams.len() || bufs.out2.nrows() != k2 || bufs.out2.ncols() != k1 {
-            bufs.halves = [self.cross_bufs(), self.cross_bufs()];
-            bufs.out2 = Mat::zeros(k2, k1);
+        if bufs.first.len() != self.fams.len() {
+            bufs.first = self.cross_bufs();
         }
-        // The cross terms: the first half of each family's blocks into g, the second into out2,
+        // The cross terms: the first half of each family's blocks into g, the second into its own
+        // output,
         // by the helper thread when there is one. The split depends only on the sizes, so the
         // sums are the same on any number of threads.
         match bufs.helper.as_mut().and_then(|h| h.idle.take().map(|job| (h, job))) {
             Some((h, (mut cc, out))) => {
                 cc.copy_from(c);
                 h.to.send((cc, out)).expect("the cross-term helper is alive while its sender is");
-                self.cross_half(0, c, g, &mut bufs.halves[0]);
+                self.cross_half(0, c, g, &mut bufs.first);
                 let done = loop {
                     match h.from.try_recv() {
                         Ok(job) => break job,
@@ -545,23 +541,15 @@ impl Quadratic {
                         Err(e) => panic!("the cross-term helper stopped: {e}"),
                     }
                 };
-                for j in 0..k1 {
-                    for i in 0..k2 {
-                        g[(i, j)] += done.1[(i, j)];
-                    }
-                }
+                *g += done.1.as_ref();
                 h.idle = Some(done);
             }
             None => {
-                self.cross_half(0, c, g, &mut bufs.halves[0]);
-                let out2 = &mut bufs.out2;
+                self.cross_half(0, c, g, &mut bufs.first);
+                let (half, out2) = bufs.second.get_or_insert_with(|| (self.cross_bufs(), Mat::zeros(k2, k1)));
                 out2.fill(0.0);
-                self.cross_half(1, c, out2, &mut bufs.halves[1]);
-                for j in 0..k1 {
-                    for i in 0..k2 {
-                        g[(i, j)] += out2[(i, j)];
-                    }
-                }
+                self.cross_half(1, c, out2, half);
+                *g += out2.as_ref();
             }
         }
         // E = 1/2 <C, G - R> + c0 (quadratic: G = H C - R).
