@@ -35,7 +35,8 @@
 
 use crate::knn::{self, col, col_means, rounding_window, row_major, QueryState, CHUNK, U32};
 use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, MatRef, Par};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
+use std::cell::RefCell;
 use rayon::prelude::*;
 
 /// Target data points per cluster (FAUST_r, k = 50..100: 16-24 is the flat optimum).
@@ -427,6 +428,36 @@ impl PreparedQueries {
     }
 }
 
+/// The per-query-cluster work arrays of a search, kept per thread from one query cluster (and
+/// one search) to the next instead of allocated (and the score blocks zeroed) for each: their
+/// contents are stale, every use overwrites what it reads.
+#[derive(Default)]
+struct Scratch {
+    qn: Vec<f64>,
+    rq: Vec<f64>,
+    ub: Vec<f64>,
+    sel: Vec<usize>,
+    csel: Vec<f32>,
+    rsel: Vec<f64>,
+    g: Vec<f32>,
+    ksel: Vec<u8>,
+    cand: Vec<usize>,
+    xb: Vec<f32>,
+    idx: Vec<u32>,
+    sc: Vec<f32>,
+    mins: Vec<f32>,
+}
+
+thread_local! { static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch::default()); }
+
+/// `v` with `len` elements of unspecified values (only growth is written).
+fn sized<T: Copy + Default>(v: &mut Vec<T>, len: usize) -> &mut [T] {
+    if v.len() < len {
+        v.resize(len, T::default());
+    }
+    &mut v[..len]
+}
+
 /// Per data cluster: its centre (mean of the centred members, rounded to f32), the radius
 /// max ||x - c|| (f64, rounded up) and the largest member norm ||x32||^2.
 struct ClusterStats {
@@ -594,7 +625,9 @@ impl ClusterIndex {
             .queries
             .par_iter()
             .enumerate()
-            .map(|(ci, qs)| {
+            .map(|(ci, qs)| SCRATCH.with(|cell| {
+                // No rayon call inside, so this thread cannot re-enter while it holds the scratch.
+                let Scratch { qn, rq, ub, sel, csel, rsel, g, ksel, cand, xb, idx, sc, mins } = &mut *cell.borrow_mut();
                 let c = qs.len();
                 let qblk = qp.qf.as_ref().subrows(qoff[ci], c).subcols(0, dd);
                 // Per-query tables are read by position in the query-cluster order.
@@ -603,70 +636,74 @@ impl ClusterIndex {
                 // ||q32||^2 (f64 sums of the f32-rounded centred coordinates, as the data's), the
                 // query cluster's centre (centred like the data) and ||q - cq|| for each query, in
                 // f64: the first d coordinates of the tables prepared once.
-                let qn: Vec<f64> = (0..c).map(|i| qp.qn(q0 + i, d)).collect();
-                let rq: Vec<f64> = (0..c).map(|i| qp.rq2(q0 + i, ci, d).sqrt() * (1.0 + 1e-10)).collect();
+                qn.clear();
+                qn.extend((0..c).map(|i| qp.qn(q0 + i, d)));
+                rq.clear();
+                rq.extend((0..c).map(|i| qp.rq2(q0 + i, ci, d).sqrt() * (1.0 + 1e-10)));
                 // Lower bounds on ||cq - c_p|| for every leaf.
                 let dcp = &dcp_all[ci * p..(ci + 1) * p];
                 // Upper bounds u(q) on the nearest distance: the exact distance to the hint, or else
                 // to the best member of the leaf nearest to the query cluster's centre.
-                let ub: Vec<f64> = qs
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &qi)| {
-                        let ub2 = match hint {
-                            Some(h) => sqdist_lanes(qrow(i), xrow(h[qi as usize])),
-                            None => {
-                                let p0 = dcp.iter().enumerate().fold((0usize, f64::INFINITY), |b, (pp, &v)| if v < b.1 { (pp, v) } else { b }).0;
-                                order[off[p0]..off[p0 + 1]].iter().map(|&j| sqdist_lanes(qrow(i), xrow(j as usize))).fold(f64::INFINITY, f64::min)
-                            }
-                        };
-                        ub2.sqrt() * (1.0 + 1e-10)
-                    })
-                    .collect();
+                ub.clear();
+                ub.extend(qs.iter().enumerate().map(|(i, &qi)| {
+                    let ub2 = match hint {
+                        Some(h) => sqdist_lanes(qrow(i), xrow(h[qi as usize])),
+                        None => {
+                            let p0 = dcp.iter().enumerate().fold((0usize, f64::INFINITY), |b, (pp, &v)| if v < b.1 { (pp, v) } else { b }).0;
+                            order[off[p0]..off[p0 + 1]].iter().map(|&j| sqdist_lanes(qrow(i), xrow(j as usize))).fold(f64::INFINITY, f64::min)
+                        }
+                    };
+                    ub2.sqrt() * (1.0 + 1e-10)
+                }));
                 // Leaves that may hold the nearest neighbour of some query of the cluster, by the
                 // triangle inequality through the cluster centre: ||q - c_p|| >= ||cq - c_p|| - ||q - cq||,
                 // so leaf p is out for q when ||cq - c_p|| - r_p > u(q) + ||q - cq||, and out for
                 // the whole cluster when that holds for its largest u(q) + ||q - cq||. O(1) per
                 // leaf (no dot product).
-                let reach = ub.iter().zip(&rq).map(|(&u, &rqi)| u + rqi).fold(f64::NEG_INFINITY, f64::max);
-                let sel: Vec<usize> = (0..p).filter(|&pp| dcp[pp] - rad[pp] <= reach).collect();
+                let reach = ub.iter().zip(rq.iter()).map(|(&u, &rqi)| u + rqi).fold(f64::NEG_INFINITY, f64::max);
+                sel.clear();
+                sel.extend((0..p).filter(|&pp| dcp[pp] - rad[pp] <= reach));
                 // The survivors' centres and radii, gathered, then the per-query test:
                 // ||q - c_p||^2 >= qn + s32 - margin (s32 the f32 score of the augmented GEMM), and
                 // leaf p survives for q iff (both sides >= 0) qn + s32 - margin <= (u(q) + r_p)^2.
                 let ns = sel.len();
-                let mut csel = Vec::with_capacity(ns * dd);
-                for &pp in &sel {
+                csel.clear();
+                for &pp in sel.iter() {
                     csel.extend_from_slice(&cf_rows[pp * dd..(pp + 1) * dd]);
                 }
-                let rsel: Vec<f64> = sel.iter().map(|&pp| rad[pp]).collect();
-                let mut g = Mat::<f32>::zeros(ns, c);
-                matmul(g.as_mut(), Accum::Replace, MatRef::from_row_major_slice(&csel, ns, dd), qblk.transpose(), 1.0f32, Par::Seq);
-                let mut ksel = vec![0u8; ns];
+                rsel.clear();
+                rsel.extend(sel.iter().map(|&pp| rad[pp]));
+                let g = sized(g, ns * c);
+                matmul(MatMut::from_column_major_slice_mut(&mut *g, ns, c), Accum::Replace, MatRef::from_row_major_slice(csel, ns, dd), qblk.transpose(), 1.0f32, Par::Seq);
+                let ksel = sized(ksel, ns);
+                ksel.fill(0);
                 for i in 0..c {
                     let base = qn[i] - rounding_window(d, r, qn[i]) as f64 - 8.0 * U32 * qn[i];
-                    mark_survivors(base, ub[i], g.col_as_slice(i), &rsel, &mut ksel);
+                    mark_survivors(base, ub[i], &g[i * ns..(i + 1) * ns], rsel, ksel);
                 }
                 // The union of the surviving clusters (ascending, as `sel`): their rows of xs are
                 // contiguous runs, copied into one row-major block and screened.
-                let cand: Vec<usize> = sel.iter().zip(&ksel).filter(|(_, &kk)| kk != 0).map(|(&pp, _)| pp).collect();
+                cand.clear();
+                cand.extend(sel.iter().zip(ksel.iter()).filter(|(_, &kk)| kk != 0).map(|(&pp, _)| pp));
                 let nc: usize = cand.iter().map(|&pp| off[pp + 1] - off[pp]).sum();
-                let mut xb = Vec::with_capacity(nc * dd);
-                for &pp in &cand {
+                xb.clear();
+                idx.clear();
+                for &pp in cand.iter() {
                     xb.extend_from_slice(&xs[off[pp] * dd..off[pp + 1] * dd]);
+                    idx.extend_from_slice(&order[off[pp]..off[pp + 1]]);
                 }
-                let idx: Vec<u32> = cand.iter().flat_map(|&pp| order[off[pp]..off[pp + 1]].iter().copied()).collect();
-                let mut sc = Mat::<f32>::zeros(nc, c);
-                matmul(sc.as_mut(), Accum::Replace, MatRef::from_row_major_slice(&xb, nc, dd), qblk.transpose(), 1.0f32, Par::Seq);
-                let mut mins = vec![0.0f32; nc.div_ceil(CHUNK)];
+                let sc = sized(sc, nc * c);
+                matmul(MatMut::from_column_major_slice_mut(&mut *sc, nc, c), Accum::Replace, MatRef::from_row_major_slice(xb, nc, dd), qblk.transpose(), 1.0f32, Par::Seq);
+                let mins = sized(mins, nc.div_ceil(CHUNK));
                 qs.iter()
                     .enumerate()
                     .map(|(i, &qi)| {
                         let mut st = QueryState::new(rounding_window(d, r, qn[i]));
-                        st.scan(sc.col_as_slice(i), 0, &mut mins);
+                        st.scan(&sc[i * nc..(i + 1) * nc], 0, mins);
                         (qi, st.exact_best(qrow(i), xr, d, n, |t| idx[t as usize] as usize))
                     })
-                    .collect()
-            })
+                    .collect::<Vec<_>>()
+            }))
             .collect();
         crate::reuse::give(xs);
         let mut out = vec![0usize; m];
