@@ -526,8 +526,7 @@ impl Quadratic {
             bufs.first = self.cross_bufs();
         }
         // The cross terms: the first half of each family's blocks into g, the second into its own
-        // output,
-        // by the helper thread when there is one. The split depends only on the sizes, so the
+        // output, by the helper thread when there is one. The split depends only on the sizes, so the
         // sums are the same on any number of threads.
         match bufs.helper.as_mut().and_then(|h| h.idle.take().map(|job| (h, job))) {
             Some((h, (mut cc, out))) => {
