@@ -138,25 +138,6 @@ pub fn pairs_from_vts(v1: &[usize], v2: &[usize], n1: usize, n2: usize) -> Resul
     Ok(out)
 }
 
-/// Check a point map `p2p_21` (signed, as read from a file) against mesh 1's vertex count.
-pub fn check_p2p(p2p: &[i64], n1: usize) -> Result<Vec<usize>> {
-    if p2p.is_empty() {
-        return Err(FmError::input("empty point map"));
-    }
-    p2p.iter()
-        .enumerate()
-        .map(|(i, &v)| {
-            if v < 0 || v as u64 >= n1 as u64 {
-                Err(FmError::input(format!(
-                    "map entry {i} is {v}, out of range for mesh 1 with {n1} vertices (does the map go from shape 2 to this mesh?)"
-                )))
-            } else {
-                Ok(v as usize)
-            }
-        })
-        .collect()
-}
-
 /// Normalised geodesic error of each pair: `d_1(p2p_21[x2], x1) / sqrt_area`.
 ///
 /// `distances(sources)` must return the (n1 x s) matrix of geodesic distances on shape 1 from
@@ -352,14 +333,13 @@ mod tests {
         assert!(pairs_from_vts(&[0, 1], &[0], 5, 3).unwrap_err().msg.contains("different lengths"));
         assert!(pairs_from_vts(&[9], &[0], 5, 3).unwrap_err().msg.contains("index 10 out of range for mesh 1"));
         assert!(pairs_identity(4, 5).unwrap_err().msg.contains("same vertex count"));
-        assert!(check_p2p(&[0, -1], 3).unwrap_err().msg.contains("map entry 1 is -1"));
     }
 
     /// Through the heat method on the unit icosphere (geodesic = great-circle angle).
     #[test]
     fn heat_geodesic_errors_on_sphere() {
         use crate::geodesic::HeatGeodesic;
-        let m = crate::primitives::icosphere(4);
+        let m = crate::shape::primitives::icosphere(4);
         let n = m.n_vertices();
         let geo = HeatGeodesic::new(&m).unwrap();
         let sqrt_area = m.total_area().sqrt();
@@ -378,7 +358,7 @@ mod tests {
                 }
             }
         }
-        let arc = |a: usize, b: usize| crate::mesh::dot(m.vertices[a], m.vertices[b]).clamp(-1.0, 1.0).acos();
+        let arc = |a: usize, b: usize| crate::shape::mesh::dot(m.vertices[a], m.vertices[b]).clamp(-1.0, 1.0).acos();
         let want = (0..n).map(|i| arc(i, nb[i])).sum::<f64>() / n as f64 / sqrt_area;
         let e = pair_errors(&nb, &pairs, sqrt_area, 64, heat).unwrap().0;
         let got = summarize(&e, CURVE_POINTS).unwrap().mean;

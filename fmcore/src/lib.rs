@@ -1,36 +1,47 @@
 //! fmcore: functional maps between triangle meshes (Ovsjanikov et al. 2012; the SIGGRAPH 2017
-//! course "Computing and Processing Correspondences with Functional Maps").
+//! course "Computing and Processing Correspondences with Functional Maps", cited below as
+//! "course section x.y").
 //!
-//! Pure functions on plain arrays; the only I/O is the explicit readers and writers
-//! ([`mesh_io`], [`array_io`], [`spectrum`]). Conventions follow pyFM: a functional map
-//! `C12` is (k2 x k1) and maps coefficients of functions on shape 1 to shape 2; a point map
-//! `p2p_21` gives, for each vertex of shape 2, a vertex of shape 1.
+//! The library reads top-down; no module imports one above it:
+//!
+//! | folder | concept | course |
+//! |---|---|---|
+//! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, refinement | 2, 7 |
+//! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter | 7.3 |
+//! | [`eval`] | geodesic error of a point map against ground truth | 2.5 |
+//! | [`spectral`] | [`Spectrum`], the Laplace-Beltrami eigensolver, descriptors (HKS, WKS, ...) | 2.1-2.3 |
+//! | [`geodesic`] | geodesic distances (heat method), edge graphs and sampling | |
+//! | [`operators`] | operators on a mesh: Laplacian, orientation, multiplication | 2.1, 2.4, 3.6 |
+//! | [`shape`] | [`Mesh`], its cached [`Geometry`], topology, checks, test primitives | |
+//! | [`io`] | meshes (OFF, OBJ, PLY), `.npy`, `.npz`, the Laplacian and spectrum files | |
+//! | [`knn`] | exact nearest neighbours (brute GEMM, kd-tree, cluster-pruned) | |
+//! | [`numerics`] | sparse Cholesky, tall products, the preconditioned CG, scratch buffers, threads | |
+//!
+//! Where the next chapters go: partial maps (course chapter 4) in `fmap::partial`; map
+//! networks and shape differences (5.1-5.2) in a `collection` folder beside `fmap`
+//! (`collection::network`, `collection::shape_difference`); functional vector fields
+//! (chapter 6) in `operators::vector_field`; manifold optimisation (3.2) in a `manifold`
+//! folder used by the solvers; a new energy term is one file in [`fmap::energy`]; a new
+//! descriptor one file in [`spectral::descriptors`].
+//!
+//! Conventions follow pyFM: a functional map `C12` is (k2 x k1) and maps coefficients of
+//! functions on shape 1 to shape 2; a point map `p2p_21` gives, for each vertex of shape 2, a
+//! vertex of shape 1. The number of threads is set once, by [`numerics::threads::init`].
 
-pub mod array_io;
-pub mod descriptors;
-pub mod assignment;
-pub mod cholesky;
-pub mod eigs;
 pub mod error;
 pub mod eval;
-pub mod fmap_solve;
-pub mod formats;
+pub mod fmap;
 pub mod geodesic;
+pub mod io;
 pub mod knn;
-pub mod knn_clustered;
-pub mod laplacian;
-pub mod lbfgs;
-pub mod mesh;
-pub mod mesh_check;
-pub mod mesh_io;
-pub mod orientation;
-pub mod p2p;
-pub mod pmf;
-pub mod refine;
-pub mod reuse;
-pub mod primitives;
-pub mod tall;
-pub mod transfer;
+pub mod matching;
+pub mod numerics;
+pub mod operators;
+pub mod shape;
+pub mod spectral;
 
 pub use error::{Context, FmError, Result};
-pub use mesh::Mesh;
+pub use shape::mesh::Mesh;
+pub use spectral::Spectrum;
+pub use fmap::{FMap, PointMap};
+pub use shape::Geometry;

@@ -1,0 +1,16 @@
+//! Linear operators on a mesh and their reduced (spectral) forms.
+//!
+//! * [`laplacian`]: the cotangent stiffness `W_ij = -(cot a_ij + cot b_ij)/2` and the mass M
+//!   (barycentric, Voronoi or full), so that `W phi = lambda M phi` is the discrete
+//!   Laplace-Beltrami eigenproblem (course section 2.1).
+//! * [`orientation`]: the orientation operator `f -> <n x grad f, grad g>` of a function g
+//!   (Ren et al. 2018), reduced to the eigenbasis (course section 2.4).
+//! * [`multiplication`]: `X_f = Phi^T M Diag(f) Phi`, multiplication by f in the eigenbasis
+//!   (descriptor commutativity, course sections 2.4.3 and 3.6).
+//!
+//! Gradients and divergences come from the mesh's cached [`crate::shape::Geometry`].
+//! Functional vector fields (course chapter 6) go into `operators::vector_field`.
+
+pub mod laplacian;
+pub mod multiplication;
+pub mod orientation;
