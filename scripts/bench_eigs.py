@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from bench_results import write_result
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = ROOT / "target" / "release"
 PY = sys.executable
@@ -176,7 +178,7 @@ def main():
         write_off(big, vb, fb)
         meshes.append((f"FAUST x{args.subdiv ** 2}", big))
     print(f"machine: {os.cpu_count()} cores; load average {os.getloadavg()[0]:.1f}")
-    rows = []
+    rows, recs = [], []
     for name, mesh in meshes:
         nv = int(open(mesh).read(200).split("\n")[1].split()[0])
         for k in ks:
@@ -204,14 +206,18 @@ def main():
                 f"| {name} | {nv} | {k} | {ours:.2f} | {ours1:.2f} | {max(rss, rss1):.0f} | {pin} | {unpin} | {ratio} | - |"
             )
             rows.append(row)
+            recs.append(dict(mesh=name, vertices=nv, k=k, ours_s=round(ours, 3), ours_1thread_s=round(ours1, 3),
+                             peak_rss_mb=round(max(rss, rss1)), pyfm_pinned_s=times.get(True), pyfm_unpinned_s=times.get(False),
+                             ratio=round(best / min(ours, ours1), 2) if best else None, max_rel_eval_diff=err,
+                             stats=str(stats)))
             print(row, flush=True)
             print("   ", stats, flush=True)
+    table = ["| mesh | vertices | k | fm-laplace + fm-eigs, 2 threads = default (s) | same, --threads 1 (s) | peak RSS fm-eigs (MB) "
+             "| pyFM pinned (s) | pyFM unpinned (s) | pyFM / ours (best vs best) | max rel. eigenvalue diff |",
+             "|---|---|---|---|---|---|---|---|---|---|"] + rows
     print()
-    print("| mesh | vertices | k | fm-laplace + fm-eigs, 2 threads = default (s) | same, --threads 1 (s) | peak RSS fm-eigs (MB) "
-          "| pyFM pinned (s) | pyFM unpinned (s) | pyFM / ours (best vs best) | max rel. eigenvalue diff |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(r)
+    print("\n".join(table))
+    write_result("bench-eigs", recs, markdown="\n".join(table))
 
 
 if __name__ == "__main__":

@@ -21,6 +21,8 @@ import time
 
 import numpy as np
 
+from bench_results import write_result
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = ROOT / "target" / "release" / "fm-laplace"
 SHARED = ROOT.parent / "shared" / "data"
@@ -115,6 +117,7 @@ def main():
                 p = td / "sub.off"
                 write_off(p, v, f)
                 cases.append((f"15k subdivided x16", p))
+        recs = []
         print(f"{'case':<22} {'n':>8} {'fm-laplace s':>13} {'pyFM 1-thr s':>13} {'pyFM unpinned s':>16} {'ratio':>7}  W rel / M rel")
         for name, p in cases:
             with open(p) as fh:
@@ -126,6 +129,12 @@ def main():
             tp2 = time_pyfm(p, theirs, a.repeat, pinned=False)
             rw, rm = agree(ours, theirs)
             print(f"{name:<22} {n:>8} {tr:>13.3f} {tp1:>13.3f} {tp2:>16.3f} {min(tp1, tp2) / tr:>6.1f}x  {rw:.1e} / {rm:.1e}")
+            recs.append(dict(case=name, vertices=n, ours_s=round(tr, 4), pyfm_pinned_s=round(tp1, 4),
+                             pyfm_unpinned_s=round(tp2, 4), ratio=round(min(tp1, tp2) / tr, 2), W_rel=rw, M_rel=rm))
+    md = ["| case | vertices | fm-laplace (s) | pyFM pinned (s) | pyFM unpinned (s) | ratio |", "|---|---|---|---|---|---|"]
+    md += [f"| {r['case']} | {r['vertices']} | {r['ours_s']:.3f} | {r['pyfm_pinned_s']:.3f} | {r['pyfm_unpinned_s']:.3f} | "
+           f"{r['ratio']:.1f}x |" for r in recs]
+    write_result("bench-laplace", recs, markdown="\n".join(md))
 
 
 if __name__ == "__main__":

@@ -20,6 +20,8 @@ import warnings
 
 import numpy as np
 
+from bench_results import write_result
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = ROOT / "target" / "release"
 SHARED = ROOT.parent / "shared" / "data"
@@ -118,13 +120,18 @@ def main():
                 row["geod_speedup"] = round(min(t1, t2) / tg, 1)
             rows.append(row)
             print(json.dumps(row), flush=True)
+    table = []
     print()
     print("| case | n1 / n2 | mode | fm-pmf time | peak RSS | of which geodesics | error in -> out | fm-geodesic --all | pyFM heat_pure | speed-up |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['case']} | {r['n1']} / {r['n2']} | {r['mode']} ({r['points']} pts) | {r['pmf_s']} s | {r['pmf_peak_mb']} MB | "
+        table.append(f"| {r['case']} | {r['n1']} / {r['n2']} | {r['mode']} ({r['points']} pts) | {r['pmf_s']} s | {r['pmf_peak_mb']} MB | "
               f"{r['pmf_geodesic_s']} s | {r['err_in']} -> {r['err_out']} | {r['geod_all_s']} s ({r['geod_all_peak_mb']} MB) | "
               f"{r.get('pyfm_geod_all_s', '-')} s | {r.get('geod_speedup', '-')}x |")
+        print(table[-1])
+    write_result("bench-pmf", rows, markdown="\n".join(
+        ["| case | n1 / n2 | mode | fm-pmf time | peak RSS | of which geodesics | error in -> out | fm-geodesic --all | pyFM heat_pure | speed-up |",
+         "|---|---|---|---|---|---|---|---|---|---|"] + table))
 
 
 if __name__ == "__main__":

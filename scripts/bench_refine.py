@@ -30,6 +30,8 @@ import tempfile
 import time
 
 import numpy as np
+
+from bench_results import write_result
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
@@ -260,6 +262,10 @@ def main():
             sample = np.arange(0, n, 60)
             rows += run_case(f"faust x9 ({n} v)", str(specs[0]), str(specs[1]), str(c20b), (sample, sample), d, args.full, True)
     print(json.dumps(rows, indent=1))
+    md = ["| case | task | ours (s) | pyFM (s) | ratio | agree | error x100 ours / pyFM |", "|---|---|---|---|---|---|---|"]
+    md += [f"| {r['case']} | {r['task']} | {r['ours_s']} | {r.get('pyfm_s', '-')} | {r.get('speedup', '-')}x | "
+           f"{r.get('agree', '-')} | {r['err_ours']} / {r.get('err_pyfm', '-')} |" for r in rows]
+    write_result("bench-refine", rows, markdown="\n".join(md))
 
 
 if __name__ == "__main__":

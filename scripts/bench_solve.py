@@ -22,6 +22,8 @@ import sys
 import tempfile
 import time
 
+from bench_results import write_result
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = ROOT / "target" / "release"
 SHARED = ROOT.parent / "shared" / "data" / "faust_r_5k"
@@ -88,6 +90,7 @@ def main():
         py[label] = json.loads(r.stdout.strip().splitlines()[-1])
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench_solve_"))
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
+    recs = []
     for pi, ((p, q), (s1, s2)) in enumerate(zip(pairs, specs)):
         for ci, (name, _, _, dargs, sargs) in enumerate(CONFIGS):
             d1, d2, c = tmp / "d1.npy", tmp / "d2.npy", tmp / "C.npy"
@@ -116,6 +119,16 @@ def main():
             mc = statistics.median(tc)
             print(f"  solve CPU time: pyFM {pc*1e3:7.1f} ms   ours {mc*1e3:7.1f} ms   ratio {pc/mc:5.1f}x")
             print("  pyFM fit 1 thread / unpinned: " + " / ".join(f"{py[l][pi][ci][1]*1e3:.1f} ms" for l in py))
+            recs.append(dict(pair=f"{p}-{q}", config=name, pyfm_fit_ms=round(pf * 1e3, 1), ours_ms=round(ms * 1e3, 1),
+                             solver_ms=round(mi * 1e3, 1), iterations=rep["iterations"], rank=rep["rank"],
+                             ratio=round(pf / ms, 2), ratio_solver=round(pf / mi, 2),
+                             pyfm_descr_ms=round(pd * 1e3, 1), ours_descr_ms=round(md * 1e3, 1),
+                             pyfm_cpu_ms=round(pc * 1e3, 1), ours_cpu_ms=round(mc * 1e3, 1)))
+    md = ["| pair | config | pyFM fit (ms) | fm-solve process (ms) | solver only (ms) | iterations / rank | ratio (process / solver) |",
+          "|---|---|---|---|---|---|---|"]
+    md += [f"| {r['pair']} | {r['config']} | {r['pyfm_fit_ms']} | {r['ours_ms']} | {r['solver_ms']} | {r['iterations']} / {r['rank']} | "
+           f"{r['ratio']:.1f}x / {r['ratio_solver']:.1f}x |" for r in recs]
+    write_result("bench-solve", recs, markdown="\n".join(md))
 
 
 if __name__ == "__main__":

@@ -24,6 +24,8 @@ import pathlib
 import subprocess
 import sys
 
+from bench_results import write_result
+
 STAGES = ["laplace", "eigs", "wks", "solve", "zoomout", "p2p"]
 SHAPE_STAGE_FILE = {"laplace": "L.npz", "eigs": "S.npz", "wks": "wks.npy"}
 
@@ -183,6 +185,7 @@ def main():
     md += ["", f"Curves: `{png}`.", ""]
     (bd / "summary.md").write_text("\n".join(md))
     (bd / "summary.json").write_text(json.dumps(summary, indent=1))
+    write_result(f"bench-{a.dataset}", summary, markdown="\n".join(md))
 
     # The table over all datasets benchmarked so far.
     top = bd.parent

@@ -21,6 +21,8 @@ import time
 
 import numpy as np
 
+from bench_results import write_result
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = ROOT / "target" / "release" / "fm-transfer"
 SHARED = ROOT.parent / "shared" / "data"
@@ -141,6 +143,10 @@ def main():
                 rows.append((name, job, t_ours, t_py))
                 print(f"{name:24s} {job:15s} fm-transfer {t_ours*1e3:8.1f} ms   pyFM {t_py*1e3:8.1f} ms   "
                       f"ratio {t_py/t_ours:6.1f}x", flush=True)
+    md = ["| case | job | fm-transfer (ms) | pyFM (ms) | pyFM / ours |", "|---|---|---|---|---|"]
+    md += [f"| {n} | {j} | {o * 1e3:.1f} | {p * 1e3:.1f} | {p / o:.1f}x |" for n, j, o, p in rows]
+    write_result("bench-transfer", [dict(case=n, job=j, ours_ms=round(o * 1e3, 2), pyfm_ms=round(p * 1e3, 2),
+                                         ratio=round(p / o, 2)) for n, j, o, p in rows], markdown="\n".join(md))
     return rows
 
 
