@@ -4,12 +4,16 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace clean
+.PHONY: all build install venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace clean
 
 all: build
 
 build:
 	$(CARGO) build --release --workspace
+
+# Put the fm-* tools on PATH (~/.cargo/bin).
+install:
+	$(CARGO) install --path tools
 
 venv:
 	./scripts/setup_venv.sh
