@@ -1,14 +1,17 @@
-//! Shared plumbing of the fm-* tools: reading inputs from a path or `-` (stdin), writing outputs
-//! atomically (temporary file + rename) or to stdout, one error type mapped to exit codes,
-//! thread set-up and progress on stderr. Every tool is a thin shell: parse, read, call fmcore, write.
+//! Shared plumbing of the fm-* tools: the one `main` ([`main`]: parsing, threads, one error type
+//! mapped to exit codes), reading inputs from a path or `-` (stdin), the one output path
+//! ([`Outputs`]: all the files of a run written to temporaries and renamed together, or stdout)
+//! and progress on stderr. Every tool is a thin shell: parse, read, call fmcore, write.
 
 use fmcore::array_io::{npy_f64, npy_i64, read_npy_i64};
 use fmcore::error::{check_finite, FmError, Result};
 use fmcore::formats::Spectrum;
+use fmcore::laplacian::{Laplacian, MassKind};
 use fmcore::Mesh;
 use faer::{Mat, MatRef};
 use std::io::{IsTerminal, Read, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 pub mod plot;
 
@@ -24,7 +27,11 @@ pub struct CommonArgs {
 }
 
 impl CommonArgs {
-    /// Size the global rayon pool and faer's default parallelism.
+    /// The one place the thread count is set (called by [`main`] for every tool, before any
+    /// work): `--threads N` (0 = all cores) sizes rayon's global pool and faer's global
+    /// parallelism (`Par::rayon(N)`, or `Par::Seq` for one thread). fmcore reads the count only
+    /// from these two: `rayon::current_num_threads()` and the pool its `par_iter`/`join` run on,
+    /// and `faer::get_global_parallelism()`.
     pub fn init(&self) {
         let n = if self.threads == 0 {
             std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
@@ -39,9 +46,15 @@ impl CommonArgs {
     }
 }
 
-/// Run a tool's body: on error print `TOOL: MESSAGE` (one line) and exit 1 (2 for usage errors).
-pub fn run(tool: &str, body: impl FnOnce() -> Result<()>) -> ! {
-    match body() {
+/// The whole `main` of a tool: parse the command line (clap; a usage error exits 2), set up the
+/// threads from its [`CommonArgs`] ([`CommonArgs::init`], so every tool sizes its pools in that
+/// one place, before any work), run `body`, and on error print `TOOL: MESSAGE` (one line) and
+/// exit 1 (2 for usage errors). `common` picks the flattened [`CommonArgs`] out of the arguments:
+/// `fn main() { fmtools::main(TOOL, |a: &Args| &a.common, body) }`.
+pub fn main<A: clap::Parser>(tool: &str, common: fn(&A) -> &CommonArgs, body: impl FnOnce(&A) -> Result<()>) -> ! {
+    let args = A::parse();
+    common(&args).init();
+    match body(&args) {
         Ok(()) => std::process::exit(0),
         Err(e) => {
             eprintln!("{tool}: {e}");
@@ -247,61 +260,186 @@ fn parse_text_matrix(bytes: &[u8]) -> Result<fmcore::array_io::Array<f64>> {
     Ok(fmcore::array_io::Array::new(vec![rows, c], data))
 }
 
-/// Write bytes to `path` atomically (temporary file in the same folder, then rename), or to
-/// stdout when `path` is None or `-`. Nothing is left behind on failure. A reader sees either the
-/// old file or the whole new one, also when the tool is killed midway. There is no fsync (as
-/// `np.save`): it cost 10-30 ms per output file, more than the work of most tools at 5k vertices,
-/// and only matters for a power loss, where the last output may be lost but is never half there.
-pub fn write_output(path: Option<&str>, bytes: &[u8]) -> Result<()> {
-    write_output_with(path, |w| w.write_all(bytes))
+/// The one output path of the tools: a transaction over all the outputs of a run, single or
+/// several (e.g. C12 and p2p_21, or a map and its JSON report).
+///
+/// ```ignore
+/// let mut out = Outputs::new();
+/// out.add_matrix(args.output.as_deref(), c.as_ref())?;   // None or "-": stdout
+/// out.add_index_vec(args.p2p_out.as_deref(), &p2p)?;
+/// out.commit()?;
+/// ```
+///
+/// - Each file output is written at once, by [`add`](Outputs::add) and its variants, into a new
+///   temporary beside its target (`.NAME.tmpPID.N`: the process id and a process-wide counter,
+///   created exclusively), so a target is never truncated in place: an input that is mapped
+///   (see [`read_input`]) or read by another process stays intact, also when it is the target.
+/// - Stdout (a path of None or `-`; at most one per run) is kept in memory and written by
+///   [`commit`](Outputs::commit) once every file output is complete; it is not streamed.
+/// - [`commit`](Outputs::commit) then renames every temporary onto its target. Until then no
+///   target is touched: on any error (a failed `add`, a failed stdout write, or an `Outputs`
+///   dropped without commit, e.g. by `?` on a later error) all temporaries are removed.
+///   A target that is a directory is refused by `add`, so a rename can only fail for reasons
+///   outside the run (the folder changed under it); then the outputs renamed before stay.
+/// - A reader sees either the old file or the whole new one, also when the tool is killed
+///   midway (a kill can leave a temporary behind, never a half-written target). There is no
+///   fsync (as `np.save`): it cost 10-30 ms per output file, more than the work of most tools at
+///   5k vertices, and only matters for a power loss, where the last output may be lost but is
+///   never half there.
+/// - Errors: `PATH: cannot write (REASON)` for a file, `stdout: REASON` for stdout (exit 1).
+#[derive(Default)]
+pub struct Outputs {
+    /// (target, temporary) of every file output written so far.
+    files: Vec<(PathBuf, PathBuf)>,
+    stdout: Option<Vec<u8>>,
 }
 
-/// [`write_output`] of what `fill` writes (streamed: no copy of the whole output in memory).
-pub fn write_output_with(path: Option<&str>, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
-    match path {
-        None | Some("-") => {
-            let mut out = std::io::stdout().lock();
-            fill(&mut out).and_then(|_| out.flush()).map_err(|e| FmError::output(format!("stdout: {e}")))
+/// Process-wide counter of the temporaries' names.
+static TMP_COUNTER: AtomicUsize = AtomicUsize::new(0);
+
+impl Outputs {
+    pub fn new() -> Self {
+        Outputs::default()
+    }
+
+    /// Add the output `path` (None or `-`: stdout) with the bytes `fill` writes.
+    pub fn add(&mut self, path: Option<&str>, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
+        match path {
+            None | Some("-") => {
+                let mut buf = Vec::new();
+                fill(&mut buf).map_err(|e| FmError::output(format!("stdout: {e}")))?;
+                self.set_stdout(buf)
+            }
+            Some(p) => self.add_file(Path::new(p), fill),
         }
-        Some(p) => write_atomic_with(Path::new(p), fill),
+    }
+
+    /// Add the output `path` with the bytes `bytes` (stdout keeps them without a copy).
+    pub fn add_bytes(&mut self, path: Option<&str>, bytes: Vec<u8>) -> Result<()> {
+        match path {
+            None | Some("-") => self.set_stdout(bytes),
+            Some(p) => self.add_file(Path::new(p), |w| w.write_all(&bytes)),
+        }
+    }
+
+    /// A matrix as `.npy` (Fortran order).
+    pub fn add_matrix(&mut self, path: Option<&str>, m: MatRef<'_, f64>) -> Result<()> {
+        self.add(path, |mut w| fmcore::array_io::write_npy_mat(&mut w, m))
+    }
+
+    /// An index vector as `.npy` int64.
+    pub fn add_index_vec(&mut self, path: Option<&str>, v: &[usize]) -> Result<()> {
+        let d: Vec<i64> = v.iter().map(|&x| x as i64).collect();
+        self.add_bytes(path, npy_i64(&[d.len()], &d))
+    }
+
+    /// An f64 vector as `.npy`.
+    pub fn add_vec(&mut self, path: Option<&str>, v: &[f64]) -> Result<()> {
+        self.add_bytes(path, npy_f64(&[v.len()], v))
+    }
+
+    /// A value as pretty-printed JSON and a newline.
+    pub fn add_json(&mut self, path: Option<&str>, value: &impl serde::Serialize) -> Result<()> {
+        let mut json = serde_json::to_vec_pretty(value).map_err(|e| FmError::output(format!("JSON: {e}")))?;
+        json.push(b'\n');
+        self.add_bytes(path, json)
+    }
+
+    fn set_stdout(&mut self, bytes: Vec<u8>) -> Result<()> {
+        if self.stdout.is_some() {
+            return Err(FmError::usage("two outputs would go to stdout: give file names"));
+        }
+        self.stdout = Some(bytes);
+        Ok(())
+    }
+
+    fn add_file(&mut self, path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
+        let cannot = |e: &dyn std::fmt::Display| FmError::output(format!("{}: cannot write ({e})", path.display()));
+        if self.files.iter().any(|(t, _)| t == path) {
+            return Err(FmError::usage(format!("{}: given for two outputs", path.display())));
+        }
+        if path.is_dir() {
+            return Err(cannot(&"Is a directory"));
+        }
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let fname = path.file_name().ok_or_else(|| FmError::output(format!("{}: not a file name", path.display())))?;
+        let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+        let tmp = dir.join(format!(".{}.tmp{}.{n}", fname.to_string_lossy(), std::process::id()));
+        let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(|e| cannot(&e))?;
+        // Registered before it is filled: a failure below (or a panic) removes it on drop.
+        self.files.push((path.to_path_buf(), tmp));
+        fill(&mut f).and_then(|_| f.flush()).map_err(|e| cannot(&e))
+    }
+
+    /// Write stdout (if one of the outputs), then rename every temporary onto its target.
+    pub fn commit(mut self) -> Result<()> {
+        if let Some(b) = self.stdout.take() {
+            let mut out = std::io::stdout().lock();
+            out.write_all(&b).and_then(|_| out.flush()).map_err(|e| FmError::output(format!("stdout: {e}")))?;
+        }
+        while !self.files.is_empty() {
+            let (target, tmp) = &self.files[0];
+            std::fs::rename(tmp, target).map_err(|e| FmError::output(format!("{}: cannot write ({e})", target.display())))?;
+            self.files.remove(0);
+        }
+        Ok(())
     }
 }
 
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_atomic_with(path, |w| w.write_all(bytes))
-}
-
-/// Write a file by `fill` into a temporary beside it, then rename (never half-written).
-pub fn write_atomic_with(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<()> {
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let fname = path.file_name().ok_or_else(|| FmError::output(format!("{}: not a file name", path.display())))?;
-    let tmp = dir.join(format!(".{}.tmp{}", fname.to_string_lossy(), std::process::id()));
-    let res = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        fill(&mut f)?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = res {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(FmError::output(format!("{}: cannot write ({e})", path.display())));
+impl Drop for Outputs {
+    /// Remove the temporaries not renamed by [`commit`](Outputs::commit).
+    fn drop(&mut self) {
+        for (_, tmp) in &self.files {
+            let _ = std::fs::remove_file(tmp);
+        }
     }
-    Ok(())
 }
 
-/// Write a matrix as `.npy` (Fortran order).
-pub fn write_matrix(path: Option<&str>, m: MatRef<'_, f64>) -> Result<()> {
-    write_output_with(path, |mut w| fmcore::array_io::write_npy_mat(&mut w, m))
+impl Outputs {
+    /// One transaction in one call: the outputs `add` adds, committed if it succeeds
+    /// (`Outputs::with(|o| o.add_matrix(path, c.as_ref()))`).
+    pub fn with(add: impl FnOnce(&mut Outputs) -> Result<()>) -> Result<()> {
+        let mut out = Outputs::new();
+        add(&mut out)?;
+        out.commit()
+    }
 }
 
-/// Write an index vector as `.npy` int64.
-pub fn write_index_vec(path: Option<&str>, v: &[usize]) -> Result<()> {
-    let d: Vec<i64> = v.iter().map(|&x| x as i64).collect();
-    write_output(path, &npy_i64(&[d.len()], &d))
+/// A non-empty list of vertex indices (0-based, .npy or text) of a shape with `n` vertices; the
+/// errors are `NAME: EMPTY` and `NAME: OUT_OF_RANGE(i, value)`.
+pub fn read_vertex_indices(path: &str, n: usize, empty: &str, out_of_range: impl Fn(usize, i64) -> String) -> Result<Vec<usize>> {
+    let name = display_name(path);
+    let v = read_index_vec(path)?;
+    if v.is_empty() {
+        return Err(FmError::input(format!("{name}: {empty}")));
+    }
+    v.iter()
+        .enumerate()
+        .map(|(i, &l)| if l < 0 || l as usize >= n { Err(FmError::input(format!("{name}: {}", out_of_range(i, l)))) } else { Ok(l as usize) })
+        .collect()
 }
 
-/// Write an f64 vector as `.npy`.
-pub fn write_vec(path: Option<&str>, v: &[f64]) -> Result<()> {
-    write_output(path, &npy_f64(&[v.len()], v))
+/// Landmark vertices (fm-descriptors --landmarks, fm-solve --landmarks1/2) of the shape `sname`
+/// with `n` vertices.
+pub fn read_landmarks(path: &str, n: usize, sname: &str) -> Result<Vec<usize>> {
+    read_vertex_indices(path, n, "no landmark", |i, l| format!("landmark {i} = {l} out of range (0..{n}, the vertices of {sname})"))
+}
+
+/// The columns of `a` then those of `b` (same rows).
+pub fn hstack(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    let ca = a.ncols();
+    Mat::from_fn(a.nrows(), ca + b.ncols(), |i, j| if j < ca { a[(i, j)] } else { b[(i, j - ca)] })
+}
+
+/// fm-laplace and fm-eigs: the mesh `name` cleaned (its clean-up warnings printed) and its
+/// Laplacian with the mass `kind`.
+pub fn clean_laplacian(tool: &str, quiet: bool, name: &str, mesh: &Mesh, kind: MassKind) -> Result<(Laplacian, Mesh)> {
+    let (mesh, warnings) = fmcore::mesh_check::clean_mesh(mesh);
+    for w in &warnings {
+        warn(tool, quiet, &format!("{name}: {w}"));
+    }
+    let lap = fmcore::laplacian::laplacian(&mesh, kind).map_err(|e| e.context(name))?;
+    Ok((lap, mesh))
 }
 
 /// Refuse to dump binary data on a terminal.
@@ -365,41 +503,157 @@ pub fn read_fmap_for(path: &str, s1: &Spectrum, s2: &Spectrum) -> Result<Mat<f64
     Ok(c)
 }
 
-/// fm-icp and fm-zoomout: check the refined map's output and the optional `--p2p-out` before any
-/// work ([`check_outputs`]).
-pub fn check_refined_outputs(out: Option<&str>, p2p_out: Option<&str>) -> Result<()> {
-    let mut outs = vec![out];
-    if let Some(p) = p2p_out {
-        outs.push(Some(p));
-    }
-    check_outputs(&outs)
+/// The outputs of fm-icp and fm-zoomout: the refined C12 and, with `--p2p-out`, its point map.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RefinedOutputs {
+    /// Output: refined C12 .npy; default stdout.
+    #[arg(short, long, value_name = "OUT")]
+    pub output: Option<String>,
+    /// Also write the point map p2p_21 of the refined map (n2,) int64 .npy.
+    #[arg(long, value_name = "P21")]
+    pub p2p_out: Option<String>,
 }
 
-/// fm-icp and fm-zoomout: write the refined C12 to `out` and, with `--p2p-out`, its point map
-/// p2p_21 (computed before anything is written, with the refinement's own search index).
-pub fn write_refined(
-    out: Option<&str>,
-    p2p_out: Option<&str>,
-    r: &fmcore::refine::Refined,
-    s1: &Spectrum,
-    s2: &Spectrum,
-    adjoint: bool,
-) -> Result<()> {
-    let p = p2p_out.map(|_| r.p2p(s1.evecs.as_ref(), s2.evecs.as_ref(), adjoint)).transpose()?;
-    if let (Some(path), Some(p)) = (p2p_out, &p) {
-        write_index_vec(Some(path), p)?;
+impl RefinedOutputs {
+    /// Refuse two outputs on stdout and binary data on a terminal, before any work.
+    pub fn check(&self) -> Result<()> {
+        let mut outs = vec![self.output.as_deref()];
+        if let Some(p) = self.p2p_out.as_deref() {
+            outs.push(Some(p));
+        }
+        check_outputs(&outs)
     }
-    write_matrix(out, r.c12.as_ref())
+
+    /// Write the refined C12 and, with `--p2p-out`, its point map p2p_21 (computed with the
+    /// refinement's own search index), as one [`Outputs`] transaction.
+    pub fn write(&self, r: &fmcore::refine::Refined, s1: &Spectrum, s2: &Spectrum, adjoint: bool) -> Result<()> {
+        Outputs::with(|o| {
+            if let Some(path) = self.p2p_out.as_deref() {
+                o.add_index_vec(Some(path), &r.p2p(s1.evecs.as_ref(), s2.evecs.as_ref(), adjoint)?)?;
+            }
+            o.add_matrix(self.output.as_deref(), r.c12.as_ref())
+        })
+    }
 }
 
-/// Refuse two outputs on stdout, and binary data on a terminal.
+/// fm-solve and fm-pmf: refuse a map and its `--report` both on stdout (before any work).
+pub fn check_report_stdout(out: Option<&str>, report: Option<&str>) -> Result<()> {
+    if matches!(out, None | Some("-")) && report == Some("-") {
+        return Err(FmError::usage("the map and the report would both go to stdout: give -o FILE"));
+    }
+    Ok(())
+}
+
+/// Refuse two outputs on stdout or in one file, and binary data on a terminal (before any work).
 pub fn check_outputs(outs: &[Option<&str>]) -> Result<()> {
     let on_stdout = outs.iter().filter(|o| matches!(o, None | Some("-"))).count();
     if on_stdout > 1 {
         return Err(FmError::usage("two outputs would go to stdout: give file names (-o, --p2p-out)"));
     }
-    for o in outs {
+    for (i, o) in outs.iter().enumerate() {
         check_binary_stdout(*o)?;
+        if let Some(p) = o.filter(|p| *p != "-" && outs[..i].contains(o)) {
+            return Err(FmError::usage(format!("{p}: given for two outputs")));
+        }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fresh empty folder for one test.
+    fn tmpdir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("fmtools-outputs-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn second_output_fails_nothing_written() {
+        let d = tmpdir("fail");
+        let (a, b) = (d.join("a.npy"), d.join("b.npy"));
+        let (a_s, b_s) = (a.to_str().unwrap(), b.to_str().unwrap());
+        let mut out = Outputs::new();
+        out.add_bytes(Some(a_s), b"first".to_vec()).unwrap();
+        let e = out
+            .add(Some(b_s), |w| {
+                w.write_all(b"half")?;
+                Err(std::io::Error::other("disk full"))
+            })
+            .unwrap_err();
+        assert_eq!(e.to_string(), format!("{b_s}: cannot write (disk full)"));
+        drop(out);
+        assert!(names(&d).is_empty(), "left: {:?}", names(&d));
+
+        // Existing targets are left as they were.
+        std::fs::write(&a, b"old a").unwrap();
+        std::fs::write(&b, b"old b").unwrap();
+        let r = Outputs::with(|o| {
+            o.add_bytes(Some(a_s), b"new a".to_vec())?;
+            o.add(Some(b_s), |_| Err(std::io::Error::other("no")))
+        });
+        assert!(r.is_err());
+        assert_eq!(std::fs::read(&a).unwrap(), b"old a");
+        assert_eq!(std::fs::read(&b).unwrap(), b"old b");
+        assert_eq!(names(&d), ["a.npy", "b.npy"]);
+
+        // A later error of the tool (after both outputs were added, before commit) also leaves nothing.
+        let r = Outputs::with(|o| {
+            o.add_bytes(Some(a_s), b"new a".to_vec())?;
+            o.add_bytes(Some(b_s), b"new b".to_vec())?;
+            Err(FmError::input("later failure"))
+        });
+        assert!(r.is_err());
+        assert_eq!(std::fs::read(&a).unwrap(), b"old a");
+        assert_eq!(names(&d), ["a.npy", "b.npy"]);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn both_outputs_written_on_commit() {
+        let d = tmpdir("ok");
+        let (a, b) = (d.join("C12.npy"), d.join("p2p_21.npy"));
+        std::fs::write(&a, b"old").unwrap();
+        let m = Mat::from_fn(2, 3, |i, j| (i * 3 + j) as f64);
+        let mut out = Outputs::new();
+        out.add_matrix(Some(a.to_str().unwrap()), m.as_ref()).unwrap();
+        out.add_index_vec(Some(b.to_str().unwrap()), &[2, 0, 1]).unwrap();
+        // Nothing is in place before the commit; the temporaries are beside the targets.
+        assert_eq!(std::fs::read(&a).unwrap(), b"old");
+        assert!(!b.exists());
+        assert_eq!(names(&d).iter().filter(|n| n.contains(".tmp")).count(), 2);
+        out.commit().unwrap();
+        assert_eq!(names(&d), ["C12.npy", "p2p_21.npy"]);
+        assert_eq!(std::fs::read(&a).unwrap(), fmcore::array_io::npy_mat(m.as_ref()));
+        assert_eq!(std::fs::read(&b).unwrap(), npy_i64(&[3], &[2, 0, 1]));
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn refused_before_writing() {
+        let d = tmpdir("refuse");
+        let a = d.join("a.npy");
+        let a_s = a.to_str().unwrap();
+        let mut out = Outputs::new();
+        out.add_bytes(Some(a_s), b"x".to_vec()).unwrap();
+        assert_eq!(out.add_bytes(Some(a_s), b"y".to_vec()).unwrap_err().exit_code(), 2);
+        out.add_bytes(None, b"1".to_vec()).unwrap();
+        assert_eq!(out.add_bytes(Some("-"), b"2".to_vec()).unwrap_err().exit_code(), 2);
+        drop(out);
+        let sub = d.join("sub");
+        std::fs::create_dir(&sub).unwrap();
+        let e = Outputs::with(|o| o.add_bytes(Some(sub.to_str().unwrap()), b"z".to_vec())).unwrap_err();
+        assert!(e.to_string().starts_with(&format!("{}: cannot write", sub.display())), "{e}");
+        assert_eq!(names(&d), ["sub"]);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
 }

@@ -6,7 +6,7 @@ use clap::Parser;
 use faer::Mat;
 use fmcore::descriptors::{self as ds, Kind, Params};
 use fmcore::error::FmError;
-use fmtools::{check_binary_stdout, display_name, read_index_vec, read_spectrum_first, run, write_matrix, CommonArgs};
+use fmtools::{check_binary_stdout, display_name, hstack, read_index_vec, read_landmarks, read_spectrum_first, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-descriptors";
 
@@ -33,8 +33,8 @@ struct Args {
     /// Spectrum .npz from fm-eigs (evals, evecs, mass), or `-` for stdin.
     spectrum: String,
     /// Descriptor family: hks, wks, or none (only --segments).
-    #[arg(long, default_value = "wks", value_parser = ["hks", "wks", "none"])]
-    kind: String,
+    #[arg(long, value_enum, default_value_t = DescrKind::Wks)]
+    kind: DescrKind,
     /// Number of times (HKS) or energies (WKS) (pyFM n_descr).
     #[arg(short = 'n', long = "n-descr", default_value_t = 100, value_name = "N")]
     n: usize,
@@ -60,15 +60,26 @@ struct Args {
     common: CommonArgs,
 }
 
-fn hstack(a: Mat<f64>, b: Mat<f64>) -> Mat<f64> {
-    let ca = a.ncols();
-    Mat::from_fn(a.nrows(), ca + b.ncols(), |i, j| if j < ca { a[(i, j)] } else { b[(i, j - ca)] })
+/// `--kind`: the descriptor family, or none (only --segments).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum DescrKind {
+    Hks,
+    Wks,
+    None,
+}
+
+impl DescrKind {
+    fn kind(self) -> Option<Kind> {
+        match self {
+            DescrKind::Hks => Some(Kind::Hks),
+            DescrKind::Wks => Some(Kind::Wks),
+            DescrKind::None => None,
+        }
+    }
 }
 
 fn main() {
-    let args = Args::parse();
-    args.common.init();
-    run(TOOL, || {
+    fmtools::main(TOOL, |a: &Args| &a.common, |args| {
         check_binary_stdout(args.output.as_deref())?;
         // Only the eigenpairs used are read (--k, else at most 128).
         let spec = read_spectrum_first(&args.spectrum, args.k.unwrap_or(128))?;
@@ -87,32 +98,12 @@ fn main() {
             // pyFM's k_descr = 128, or all the stored pairs when fewer.
             None => spec.k().min(128),
         };
-        let landmarks = match &args.landmarks {
-            Some(p) => {
-                let lname = display_name(p);
-                let v = read_index_vec(p)?;
-                if v.is_empty() {
-                    return Err(FmError::input(format!("{lname}: no landmark")));
-                }
-                let mut out = Vec::with_capacity(v.len());
-                for (i, &l) in v.iter().enumerate() {
-                    if l < 0 || l as usize >= n {
-                        return Err(FmError::input(format!(
-                            "{lname}: landmark {i} = {l} out of range (0..{n}, the vertices of {sname})"
-                        )));
-                    }
-                    out.push(l as usize);
-                }
-                Some(out)
-            }
-            None => None,
-        };
+        let landmarks = args.landmarks.as_deref().map(|p| read_landmarks(p, n, sname)).transpose()?;
         if args.landmarks_only && landmarks.is_none() {
             return Err(FmError::usage("--landmarks-only needs --landmarks"));
         }
         let mut d = Mat::<f64>::zeros(n, 0);
-        if args.kind != "none" {
-            let kind = if args.kind == "hks" { Kind::Hks } else { Kind::Wks };
+        if let Some(kind) = args.kind.kind() {
             let params = Params {
                 n_descr: args.n,
                 k,
@@ -132,11 +123,11 @@ fn main() {
             }
             let (mut s, _) = ds::segment_indicators(&labels).map_err(|e| e.context(lname))?;
             ds::normalize_columns(&mut s, &spec.mass).map_err(|e| e.context(lname))?;
-            d = hstack(d, s);
+            d = hstack(d.as_ref(), s.as_ref());
         }
         if d.ncols() == 0 {
             return Err(FmError::usage("nothing to compute: --kind none needs --segments"));
         }
-        write_matrix(args.output.as_deref(), d.as_ref())
+        Outputs::with(|o| o.add_matrix(args.output.as_deref(), d.as_ref()))
     })
 }

@@ -5,9 +5,8 @@ use clap::Parser;
 use fmcore::eigs::{laplacian_eigs, EigsOptions};
 use fmcore::error::{FmError, Result};
 use fmcore::formats::{laplacian_from_npz, Spectrum};
-use fmcore::laplacian::{laplacian, MassKind};
-use fmcore::mesh_check::clean_mesh;
-use fmtools::{check_binary_stdout, display_name, read_input, run, warn, write_output, CommonArgs, Progress};
+use fmcore::laplacian::MassKind;
+use fmtools::{check_binary_stdout, clean_laplacian, display_name, read_input, warn, CommonArgs, Outputs, Progress};
 
 const TOOL: &str = "fm-eigs";
 
@@ -74,12 +73,10 @@ struct Args {
 }
 
 fn main() {
-    let args = Args::parse();
-    run(TOOL, || body(&args))
+    fmtools::main(TOOL, |a: &Args| &a.common, body)
 }
 
 fn body(args: &Args) -> Result<()> {
-    args.common.init();
     let out = args.output.as_deref();
     check_binary_stdout(out)?;
     if !(args.tol > 0.0 && args.tol < 1.0) {
@@ -113,11 +110,7 @@ fn body(args: &Args) -> Result<()> {
         let kind: MassKind = args.mass.as_deref().unwrap_or("barycentric").parse()?;
         let mesh = fmcore::mesh_io::read_mesh(&bytes, &args.input).map_err(|e| e.context(name))?;
         drop(bytes);
-        let (mesh, warnings) = clean_mesh(&mesh);
-        for w in &warnings {
-            warn(TOOL, quiet, &format!("{name}: {w}"));
-        }
-        let lap = laplacian(&mesh, kind).map_err(|e| e.context(name))?;
+        let (lap, mesh) = clean_laplacian(TOOL, quiet, name, &mesh, kind)?;
         (lap, Some(mesh))
     };
     if let Some(m) = &mesh {
@@ -148,5 +141,6 @@ fn body(args: &Args) -> Result<()> {
         );
     }
     let spec = Spectrum { evals: eig.evals, evecs: eig.evecs, mass: lap.mass.lumped(), mesh };
-    write_output(out, &spec.to_npz()?)
+    let bytes = spec.to_npz()?;
+    Outputs::with(|o| o.add_bytes(out, bytes))
 }

@@ -5,7 +5,7 @@ use fmcore::error::{FmError, Result};
 use fmcore::eval::{self, GtPair};
 use fmcore::geodesic::HeatGeodesic;
 use fmtools::plot::{cumulative_curves, Series};
-use fmtools::{display_name, read_bytes, read_index_vec, read_mesh, read_spectrum, write_output, write_vec, CommonArgs, Progress};
+use fmtools::{display_name, read_bytes, read_index_vec, read_mesh, read_spectrum, CommonArgs, Outputs, Progress};
 use serde::Serialize;
 use std::path::Path;
 
@@ -91,9 +91,7 @@ struct Report {
 }
 
 fn main() {
-    let args = Args::parse();
-    args.common.init();
-    fmtools::run(TOOL, || body(&args));
+    fmtools::main(TOOL, |a: &Args| &a.common, body)
 }
 
 fn body(a: &Args) -> Result<()> {
@@ -178,16 +176,18 @@ fn body(a: &Args) -> Result<()> {
         summary,
         seconds: t0.elapsed().as_secs_f64(),
     };
-    let json = serde_json::to_string_pretty(&report).map_err(|e| FmError::output(format!("JSON: {e}")))? + "\n";
+    // The report, the per-pair errors and the plot are one transaction.
+    let mut out = Outputs::new();
     if let Some(p) = &a.per_vertex {
-        write_vec(Some(p), &errors)?;
+        out.add_vec(Some(p), &errors)?;
     }
     if let Some(p) = &a.plot {
         let s = series_of(&report.label, report.summary.mean, &report.summary.thresholds, &report.summary.curve);
         let png = cumulative_curves(&[s], &a.title, "GEODESIC ERROR / SQRT(AREA)", eval::CURVE_MAX)?;
-        write_output(Some(p), &png)?;
+        out.add_bytes(Some(p), png)?;
     }
-    write_output(a.output.as_deref(), json.as_bytes())?;
+    out.add_json(a.output.as_deref(), &report)?;
+    out.commit()?;
     if a.output.is_some() && !a.common.quiet {
         eprintln!(
             "{TOOL}: {label}: mean {:.5}  median {:.5}  ({} pairs, {:.2}s)",
@@ -270,5 +270,5 @@ fn plot_reports(reports: &[String], png_path: &str, title: &str) -> Result<()> {
         series.push(series_of(&label, mean, &x, &y));
     }
     let png = cumulative_curves(&series, title, "GEODESIC ERROR / SQRT(AREA)", eval::CURVE_MAX)?;
-    write_output(Some(png_path), &png)
+    Outputs::with(|o| o.add_bytes(Some(png_path), png))
 }

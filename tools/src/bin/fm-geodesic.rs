@@ -1,8 +1,8 @@
 //! fm-geodesic: geodesic distances on a mesh by the heat method (Crane et al. 2013).
 use clap::Parser;
-use fmcore::error::{FmError, Result};
+use fmcore::error::FmError;
 use fmcore::geodesic::HeatGeodesic;
-use fmtools::{check_binary_stdout, display_name, read_index_vec, read_mesh, run, warn, write_output, CommonArgs};
+use fmtools::{check_binary_stdout, display_name, read_mesh, read_vertex_indices, warn, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-geodesic";
 
@@ -38,9 +38,7 @@ struct Args {
 }
 
 fn main() {
-    let args = Args::parse();
-    args.common.init();
-    run(TOOL, || {
+    fmtools::main(TOOL, |a: &Args| &a.common, |args| {
         check_binary_stdout(args.output.as_deref())?;
         if args.batch == 0 {
             return Err(FmError::usage("--batch must be at least 1"));
@@ -56,23 +54,9 @@ fn main() {
             (0..n).collect()
         } else {
             let p = args.sources.as_deref().unwrap();
-            let raw = read_index_vec(p)?;
-            if raw.is_empty() {
-                return Err(FmError::input(format!("{}: no source indices", display_name(p))));
-            }
-            raw.iter()
-                .enumerate()
-                .map(|(k, &i)| {
-                    if i < 0 || i as usize >= n {
-                        Err(FmError::input(format!(
-                            "{}: source {k} is vertex {i}, out of range ({name} has {n} vertices)",
-                            display_name(p)
-                        )))
-                    } else {
-                        Ok(i as usize)
-                    }
-                })
-                .collect::<Result<_>>()?
+            read_vertex_indices(p, n, "no source indices", |k, i| {
+                format!("source {k} is vertex {i}, out of range ({name} has {n} vertices)")
+            })?
         };
         let mut hg = HeatGeodesic::new(&mesh).map_err(|e| e.context(name))?;
         hg.batch = args.batch;
@@ -100,6 +84,6 @@ fn main() {
                 }
             }
         }
-        write_output(args.output.as_deref(), &out)
-    });
+        Outputs::with(|o| o.add_bytes(args.output.as_deref(), out))
+    })
 }

@@ -4,7 +4,7 @@
 use clap::Parser;
 use fmcore::error::Result;
 use fmcore::refine;
-use fmtools::{check_refined_outputs, read_fmap_for, read_spectra_pair, run, write_refined, CommonArgs, Progress};
+use fmtools::{read_fmap_for, read_spectra_pair, CommonArgs, Progress, RefinedOutputs};
 
 const TOOL: &str = "fm-icp";
 
@@ -40,20 +40,14 @@ struct Args {
     /// Nearest neighbours with the adjoint: Phi2 C12 against Phi1 (pyFM use_adj=True).
     #[arg(long)]
     adjoint: bool,
-    /// Output: refined C12 (k2, k1) .npy; default stdout.
-    #[arg(short, long, value_name = "OUT")]
-    output: Option<String>,
-    /// Also write the point map p2p_21 of the refined map (n2,) int64 .npy.
-    #[arg(long, value_name = "P21")]
-    p2p_out: Option<String>,
+    #[command(flatten)]
+    out: RefinedOutputs,
     #[command(flatten)]
     common: CommonArgs,
 }
 
 fn main() {
-    let args = Args::parse();
-    args.common.init();
-    run(TOOL, || body(&args))
+    fmtools::main(TOOL, |a: &Args| &a.common, body)
 }
 
 fn body(a: &Args) -> Result<()> {
@@ -62,13 +56,12 @@ fn body(a: &Args) -> Result<()> {
             return Err(fmcore::FmError::usage(format!("--tol must be a non-negative number, got {t}")));
         }
     }
-    let out = a.output.as_deref();
-    check_refined_outputs(out, a.p2p_out.as_deref())?;
+    a.out.check()?;
     let (s1, s2) = read_spectra_pair(&a.s1, &a.s2, &a.c12)?;
     let c = read_fmap_for(&a.c12, &s1, &s2)?;
     let opt = refine::IcpOptions { iters: a.iters, tol: a.tol.unwrap_or(1e-10), tol_always: a.tol.is_some(), adjoint: a.adjoint };
     let prog = Progress::new(TOOL, a.common.quiet);
     let r = refine::icp(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, opt, &mut |it| prog.update(&format!("iteration {it}")))?;
     prog.done();
-    write_refined(out, a.p2p_out.as_deref(), &r, &s1, &s2, a.adjoint)
+    a.out.write(&r, &s1, &s2, a.adjoint)
 }

@@ -4,9 +4,9 @@
 use clap::Parser;
 use fmcore::error::Result;
 use fmcore::formats::laplacian_to_npz;
-use fmcore::laplacian::{laplacian, MassKind};
-use fmcore::mesh_check::{check_mesh, clean_mesh};
-use fmtools::{check_binary_stdout, display_name, read_mesh, run, warn, write_output, CommonArgs};
+use fmcore::laplacian::MassKind;
+use fmcore::mesh_check::check_mesh;
+use fmtools::{check_binary_stdout, clean_laplacian, display_name, read_mesh, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-laplace";
 
@@ -50,29 +50,20 @@ struct Args {
 }
 
 fn main() {
-    let args = Args::parse();
-    run(TOOL, || body(&args))
+    fmtools::main(TOOL, |a: &Args| &a.common, body)
 }
 
 fn body(args: &Args) -> Result<()> {
-    args.common.init();
     let kind: MassKind = args.mass.parse()?;
     let out = args.output.as_deref();
     let name = display_name(&args.mesh);
     if args.check {
         let mesh = read_mesh(&args.mesh)?;
-        let report = check_mesh(&mesh);
-        let mut json = serde_json::to_string_pretty(&report).expect("report serialises");
-        json.push('\n');
-        return write_output(out, json.as_bytes());
+        return Outputs::with(|o| o.add_json(out, &check_mesh(&mesh)));
     }
     check_binary_stdout(out)?;
     let mesh = read_mesh(&args.mesh)?;
-    let (mesh, warnings) = clean_mesh(&mesh);
-    for w in &warnings {
-        warn(TOOL, args.common.quiet, &format!("{name}: {w}"));
-    }
-    let lap = laplacian(&mesh, kind).map_err(|e| e.context(name))?;
+    let (lap, mesh) = clean_laplacian(TOOL, args.common.quiet, name, &mesh, kind)?;
     let bytes = laplacian_to_npz(&lap, &mesh)?;
-    write_output(out, &bytes)
+    Outputs::with(|o| o.add_bytes(out, bytes))
 }

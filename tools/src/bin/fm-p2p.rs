@@ -5,7 +5,7 @@
 use clap::Parser;
 use fmcore::error::{FmError, Result};
 use fmcore::p2p;
-use fmtools::{check_outputs, display_name, read_fmap_for, read_index_vec, read_spectra_pair, run, write_index_vec, write_matrix, CommonArgs};
+use fmtools::{check_outputs, display_name, read_fmap_for, read_index_vec, read_spectra_pair, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-p2p";
 
@@ -57,9 +57,7 @@ struct Args {
 }
 
 fn main() {
-    let args = Args::parse();
-    args.common.init();
-    run(TOOL, || body(&args))
+    fmtools::main(TOOL, |a: &Args| &a.common, body)
 }
 
 fn body(a: &Args) -> Result<()> {
@@ -77,7 +75,7 @@ fn body(a: &Args) -> Result<()> {
         let raw = read_index_vec(&a.input)?;
         let p = p2p::check_p2p(&raw, s1.n(), s2.n()).map_err(|e| e.context(display_name(&a.input)))?;
         let c = p2p::p2p_to_fmap(&p, phi1, phi2, &s2.mass)?;
-        return write_matrix(out, c.as_ref());
+        return Outputs::with(|o| o.add_matrix(out, c.as_ref()));
     }
     let c = read_fmap_for(&a.input, &s1, &s2)?;
     let p = if a.bijective {
@@ -94,5 +92,5 @@ fn body(a: &Args) -> Result<()> {
     } else {
         p2p::fmap_to_p2p(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), a.adjoint)?
     };
-    write_index_vec(out, &p)
+    Outputs::with(|o| o.add_index_vec(out, &p))
 }

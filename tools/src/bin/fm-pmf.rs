@@ -3,7 +3,7 @@
 use clap::Parser;
 use fmcore::error::{FmError, Result};
 use fmcore::pmf::{check_map, pmf, PmfParams};
-use fmtools::{check_binary_stdout, display_name, read_index_vec, read_mesh, run, write_index_vec, write_output, CommonArgs};
+use fmtools::{check_binary_stdout, check_report_stdout, display_name, read_index_vec, read_mesh, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-pmf";
 
@@ -67,17 +67,13 @@ struct Args {
 }
 
 fn main() {
-    let args = Args::parse();
-    args.common.init();
-    run(TOOL, || body(&args))
+    fmtools::main(TOOL, |a: &Args| &a.common, body)
 }
 
 fn body(a: &Args) -> Result<()> {
     let out = a.output.as_deref();
     check_binary_stdout(out)?;
-    if matches!(out, None | Some("-")) && a.report.as_deref() == Some("-") {
-        return Err(FmError::usage("the map and the report would both go to stdout: give -o FILE"));
-    }
+    check_report_stdout(out, a.report.as_deref())?;
     if [&a.mesh1, &a.mesh2, &a.p21].iter().filter(|p| p.as_str() == "-").count() > 1 {
         return Err(FmError::usage("only one input can be read from stdin ('-')"));
     }
@@ -114,17 +110,12 @@ fn body(a: &Args) -> Result<()> {
     if !report.bijective && !a.common.quiet && n1 == n2 {
         fmtools::warn(TOOL, false, &format!("ran on {} samples: the output is a map, not a bijection", report.points));
     }
-    let mut json = serde_json::to_string_pretty(&report).map_err(|e| FmError::output(format!("report: {e}")))?;
-    json.push('\n');
-    write_index_vec(out, &res)?;
-    if let Some(r) = a.report.as_deref() {
-        if let Err(e) = write_output(Some(r), json.as_bytes()) {
-            // Leave no partial result behind.
-            if let Some(o) = out.filter(|o| *o != "-") {
-                let _ = std::fs::remove_file(o);
-            }
-            return Err(e);
+    // The map and the report are one transaction: neither is written unless both are.
+    Outputs::with(|o| {
+        o.add_index_vec(out, &res)?;
+        match a.report.as_deref() {
+            Some(r) => o.add_json(Some(r), &report),
+            None => Ok(()),
         }
-    }
-    Ok(())
+    })
 }

@@ -2,17 +2,15 @@
 //! `FunctionalMapping.fit`). The maths is in fmcore::fmap_solve.
 
 use clap::Parser;
-use faer::{Mat, MatRef};
 use fmcore::descriptors::{self as ds, Kind};
 use fmcore::error::{FmError, Result};
 use fmcore::fmap_solve::{self as fs, Init, Method, ShapeData, SolveOptions, Weights};
 use fmcore::formats::Spectrum;
 use fmcore::Mesh;
 use fmtools::{
-    check_binary_stdout, display_name, read_index_vec, read_matrix, read_matrix_in_place, read_mesh, read_spectrum_first, run, warn, write_atomic,
-    write_matrix, CommonArgs,
+    check_binary_stdout, check_report_stdout, display_name, hstack, read_landmarks, read_matrix, read_matrix_in_place, read_mesh, read_spectrum_first, warn,
+    CommonArgs, Outputs,
 };
-use std::path::Path;
 
 const TOOL: &str = "fm-solve";
 
@@ -86,8 +84,8 @@ struct Args {
     #[arg(long, value_name = "FILE", requires = "landmarks1")]
     landmarks2: Option<String>,
     /// Landmark descriptor family (pyFM uses the same family as the plain descriptors).
-    #[arg(long, default_value = "wks", value_parser = ["hks", "wks"])]
-    lm_kind: String,
+    #[arg(long, value_enum, default_value_t = Kernel::Wks)]
+    lm_kind: Kernel,
     /// Energies/times per landmark (pyFM n_descr).
     #[arg(long, default_value_t = 100, value_name = "N")]
     lm_n: usize,
@@ -101,14 +99,14 @@ struct Args {
     #[arg(long, default_value_t = 0.5, value_name = "G")]
     resolvent_gamma: f64,
     /// Initial map: zeros or identity (pyFM optinit); the first column is always fixed.
-    #[arg(long, default_value = "zeros", value_parser = ["zeros", "identity"])]
-    init: String,
+    #[arg(long, value_enum, default_value_t = InitArg::Zeros)]
+    init: InitArg,
     /// Initial map from a file (k2 x k1 .npy or text) instead of --init.
     #[arg(long, value_name = "C0")]
     init_map: Option<String>,
     /// Solver: auto (closed form when only descr+lap are on), lbfgs, closed.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "lbfgs", "closed"])]
-    method: String,
+    #[arg(long, value_enum, default_value_t = MethodArg::Auto)]
+    method: MethodArg,
     /// L-BFGS stop: max |gradient| (pyFM/SciPy use 1e-5; tighter here so the energy is never above pyFM's).
     #[arg(long, default_value_t = 1e-6, value_name = "TOL")]
     pgtol: f64,
@@ -130,27 +128,57 @@ struct Args {
     common: CommonArgs,
 }
 
-fn hstack(a: MatRef<'_, f64>, b: &Mat<f64>) -> Mat<f64> {
-    let ca = a.ncols();
-    Mat::from_fn(a.nrows(), ca + b.ncols(), |i, j| if j < ca { a[(i, j)] } else { b[(i, j - ca)] })
+/// `--lm-kind`: the landmark kernel family.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum Kernel {
+    Hks,
+    Wks,
 }
 
-fn read_landmarks(path: &str, n: usize, sname: &str) -> Result<Vec<usize>> {
-    let name = display_name(path);
-    let v = read_index_vec(path)?;
-    if v.is_empty() {
-        return Err(FmError::input(format!("{name}: no landmark")));
+impl From<Kernel> for Kind {
+    fn from(k: Kernel) -> Kind {
+        match k {
+            Kernel::Hks => Kind::Hks,
+            Kernel::Wks => Kind::Wks,
+        }
     }
-    v.iter()
-        .enumerate()
-        .map(|(i, &l)| {
-            if l < 0 || l as usize >= n {
-                Err(FmError::input(format!("{name}: landmark {i} = {l} out of range (0..{n}, the vertices of {sname})")))
-            } else {
-                Ok(l as usize)
-            }
-        })
-        .collect()
+}
+
+/// `--init`: the initial map.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum InitArg {
+    Zeros,
+    Identity,
+}
+
+impl From<InitArg> for Init {
+    fn from(i: InitArg) -> Init {
+        match i {
+            InitArg::Zeros => Init::Zeros,
+            InitArg::Identity => Init::Identity,
+        }
+    }
+}
+
+/// `--method`: the solver.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum MethodArg {
+    /// Closed form when only the descriptor and Laplacian terms are on, else L-BFGS.
+    Auto,
+    /// L-BFGS on the whole energy.
+    Lbfgs,
+    /// Closed form, row by row.
+    Closed,
+}
+
+impl From<MethodArg> for Method {
+    fn from(m: MethodArg) -> Method {
+        match m {
+            MethodArg::Auto => Method::Auto,
+            MethodArg::Lbfgs => Method::Lbfgs,
+            MethodArg::Closed => Method::ClosedForm,
+        }
+    }
 }
 
 fn shape_mesh(spec: &Spectrum, flag: &Option<String>, sname: &str) -> Result<Option<Mesh>> {
@@ -172,10 +200,9 @@ fn shape_mesh(spec: &Spectrum, flag: &Option<String>, sname: &str) -> Result<Opt
 }
 
 fn main() {
-    let args = Args::parse();
-    args.common.init();
-    run(TOOL, || {
+    fmtools::main(TOOL, |a: &Args| &a.common, |args| {
         check_binary_stdout(args.output.as_deref())?;
+        check_report_stdout(args.output.as_deref(), args.report.as_deref())?;
         let (n1s, n2s) = (display_name(&args.s1).to_string(), display_name(&args.s2).to_string());
         let k1 = args.k1.unwrap_or(args.k);
         let k2 = args.k2.unwrap_or(args.k);
@@ -229,7 +256,7 @@ fn main() {
                     lm1.len()
                 )));
             }
-            let kind = if args.lm_kind == "hks" { Kind::Hks } else { Kind::Wks };
+            let kind = Kind::from(args.lm_kind);
             for (d, s, lm, name) in [(&mut d1, &s1, &lm1, &n1s), (&mut d2, &s2, &lm2, &n2s)] {
                 let k = match args.lm_k {
                     Some(k) if k > s.k() => {
@@ -241,7 +268,7 @@ fn main() {
                 let mut l = ds::landmark_signature(kind, &s.evals[..k], s.evecs.as_ref().subcols(0, k), lm, args.lm_n)
                     .map_err(|e| e.context(name))?;
                 ds::normalize_columns(&mut l, &s.mass).map_err(|e| e.context(name))?;
-                let joined = hstack(d.view(), &l);
+                let joined = hstack(d.view(), l.as_ref());
                 d.replace(joined);
             }
         }
@@ -275,12 +302,8 @@ fn main() {
             orient_reversing: args.orient_reversing,
             resolvent: !args.no_resolvent,
             gamma: args.resolvent_gamma,
-            init: if args.init == "identity" { Init::Identity } else { Init::Zeros },
-            method: match args.method.as_str() {
-                "lbfgs" => Method::Lbfgs,
-                "closed" => Method::ClosedForm,
-                _ => Method::Auto,
-            },
+            init: args.init.into(),
+            method: args.method.into(),
             pgtol: args.pgtol,
             max_iter: args.max_iter,
             reduce_tol: args.reduce_tol,
@@ -303,11 +326,13 @@ fn main() {
             "converged": sol.converged, "message": sol.message, "seconds": secs,
             "timings": sol.timings.iter().map(|(k, v)| serde_json::json!([k, v])).collect::<Vec<_>>(),
         });
-        write_matrix(args.output.as_deref(), sol.c.as_ref())?;
-        if let Some(p) = &args.report {
-            let text = serde_json::to_string_pretty(&report).map_err(|e| FmError::output(format!("JSON: {e}")))? + "\n";
-            write_atomic(Path::new(p), text.as_bytes())?;
-        }
-        Ok(())
+        // C12 and the report are one transaction: neither is written unless both are.
+        Outputs::with(|o| {
+            o.add_matrix(args.output.as_deref(), sol.c.as_ref())?;
+            match &args.report {
+                Some(p) => o.add_json(Some(p), &report),
+                None => Ok(()),
+            }
+        })
     })
 }

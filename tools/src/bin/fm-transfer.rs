@@ -9,10 +9,7 @@ use fmcore::error::{check_finite, FmError, Result};
 use fmcore::formats::Spectrum;
 use fmcore::transfer::{self as tr, InvertMethod};
 use fmcore::Mesh;
-use fmtools::{
-    check_binary_stdout, display_name, read_index_vec, read_input, read_matrix, read_matrix_1d, read_mesh, run,
-    write_atomic, write_output, CommonArgs,
-};
+use fmtools::{check_binary_stdout, display_name, read_index_vec, read_input, read_matrix, read_matrix_1d, read_mesh, CommonArgs, Outputs};
 use std::path::Path;
 
 const TOOL: &str = "fm-transfer";
@@ -92,14 +89,35 @@ struct Args {
     invert: Option<String>,
     /// How --invert inverts: auto (transpose when square and orthonormal within --ortho-tol),
     /// transpose, or lstsq.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "transpose", "lstsq"])]
-    invert_method: String,
+    #[arg(long, value_enum, default_value_t = InvertArg::Auto)]
+    invert_method: InvertArg,
     /// Orthonormality tolerance for --invert-method auto: ||C^T C - I||_F / sqrt(k1) <= TOL.
     #[arg(long, default_value_t = 1e-6, value_name = "TOL")]
     ortho_tol: f64,
 
     #[command(flatten)]
     common: CommonArgs,
+}
+
+/// `--invert-method`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum InvertArg {
+    /// C12^T when square and orthonormal within --ortho-tol, else least squares.
+    Auto,
+    /// C21 = C12^T.
+    Transpose,
+    /// C21 = pinv(C12), least squares.
+    Lstsq,
+}
+
+impl From<InvertArg> for InvertMethod {
+    fn from(m: InvertArg) -> InvertMethod {
+        match m {
+            InvertArg::Auto => InvertMethod::Auto,
+            InvertArg::Transpose => InvertMethod::Transpose,
+            InvertArg::Lstsq => InvertMethod::LeastSquares,
+        }
+    }
 }
 
 /// A shape given on the command line: a spectrum, or (point-map mode only) a bare mesh.
@@ -207,45 +225,11 @@ fn index_bytes(path: Option<&str>, v: &[i64]) -> Vec<u8> {
     }
 }
 
-/// All outputs are computed before anything is written; if a later write fails, the files
-/// already written by this run are removed (no partial output).
-struct Outputs {
-    files: Vec<(String, Vec<u8>)>,
-    stdout: Option<Vec<u8>>,
-}
-
-impl Outputs {
-    fn new() -> Self {
-        Outputs { files: Vec::new(), stdout: None }
-    }
-    fn add(&mut self, path: Option<&str>, bytes: Vec<u8>, binary: bool) -> Result<()> {
-        match path {
-            None | Some("-") => {
-                if binary {
-                    check_binary_stdout(None)?;
-                }
-                self.stdout = Some(bytes);
-            }
-            Some(p) => self.files.push((p.to_string(), bytes)),
-        }
-        Ok(())
-    }
-    fn write(self) -> Result<()> {
-        let mut done: Vec<&str> = Vec::new();
-        for (p, b) in &self.files {
-            if let Err(e) = write_atomic(Path::new(p), b) {
-                for d in &done {
-                    let _ = std::fs::remove_file(d);
-                }
-                return Err(e);
-            }
-            done.push(p);
-        }
-        if let Some(b) = &self.stdout {
-            write_output(None, b)?;
-        }
-        Ok(())
-    }
+/// Add an output to the run's transaction, refusing binary data on a terminal (a `.txt` path is
+/// never stdout).
+fn add(outs: &mut Outputs, path: Option<&str>, bytes: Vec<u8>) -> Result<()> {
+    check_binary_stdout(path)?;
+    outs.add_bytes(path, bytes)
 }
 
 fn ply_bytes(mesh: &Mesh, colors: &[[u8; 3]]) -> Result<Vec<u8>> {
@@ -264,7 +248,7 @@ fn algebra(a: &Args) -> Result<()> {
         let c23 = read_matrix(&v[1])?;
         let c13 = tr::compose_fmaps(c12.as_ref(), c23.as_ref())
             .map_err(|e| e.context(format!("{} then {}", display_name(&v[0]), display_name(&v[1]))))?;
-        outs.add(out, matrix_bytes(out, c13.as_ref(), false), !out.is_some_and(is_txt))?;
+        add(&mut outs, out, matrix_bytes(out, c13.as_ref(), false))?;
     } else if let Some(v) = &a.compose_p2p {
         let p21 = read_index_vec(&v[0])?;
         let p32 = read_index_vec(&v[1])?;
@@ -273,22 +257,18 @@ fn algebra(a: &Args) -> Result<()> {
         let p32 = tr::check_p2p(&p32, usize::MAX, None, display_name(&v[1]))?;
         let p31 = tr::compose_p2p(&p21, &p32).map_err(|e| e.context(display_name(&v[1])))?;
         let p31: Vec<i64> = p31.iter().map(|&x| x as i64).collect();
-        outs.add(out, index_bytes(out, &p31), !out.is_some_and(is_txt))?;
+        add(&mut outs, out, index_bytes(out, &p31))?;
     } else if let Some(p) = &a.invert {
         let c12 = read_matrix(p)?;
-        let method = match a.invert_method.as_str() {
-            "transpose" => InvertMethod::Transpose,
-            "lstsq" => InvertMethod::LeastSquares,
-            _ => InvertMethod::Auto,
-        };
+        let method = InvertMethod::from(a.invert_method);
         if !(a.ortho_tol >= 0.0) {
             return Err(usage("--ortho-tol must be a non-negative number"));
         }
         let (c21, rep) = tr::invert_fmap(c12.as_ref(), method, a.ortho_tol).map_err(|e| e.context(display_name(p)))?;
-        let why = match (a.invert_method.as_str(), rep.method) {
-            ("auto", "transpose") => format!("orthonormal within {:e}", a.ortho_tol),
-            ("auto", _) if !rep.square => "not square".to_string(),
-            ("auto", _) => format!("not orthonormal within {:e}", a.ortho_tol),
+        let why = match (a.invert_method, rep.method) {
+            (InvertArg::Auto, "transpose") => format!("orthonormal within {:e}", a.ortho_tol),
+            (InvertArg::Auto, _) if !rep.square => "not square".to_string(),
+            (InvertArg::Auto, _) => format!("not orthonormal within {:e}", a.ortho_tol),
             _ => "as requested".to_string(),
         };
         if !a.common.quiet {
@@ -302,9 +282,9 @@ fn algebra(a: &Args) -> Result<()> {
                 if rep.method == "transpose" { "C21 = C12^T" } else { "C21 = pinv(C12), least squares" }
             );
         }
-        outs.add(out, matrix_bytes(out, c21.as_ref(), false), !out.is_some_and(is_txt))?;
+        add(&mut outs, out, matrix_bytes(out, c21.as_ref(), false))?;
     }
-    outs.write()
+    outs.commit()
 }
 
 fn transfer(a: &Args) -> Result<()> {
@@ -374,7 +354,6 @@ fn transfer(a: &Args) -> Result<()> {
 
     let mut outs = Outputs::new();
     let out = a.output.as_deref();
-    let binary_out = !out.is_some_and(is_txt);
     // Colours of each side, decided by the mode.
     let mut colors1: Option<Vec<[u8; 3]>> = None;
     let mut colors2: Option<Vec<[u8; 3]>> = None;
@@ -403,10 +382,10 @@ fn transfer(a: &Args) -> Result<()> {
         };
         // Labels go to -o; without -o, to stdout unless other outputs were asked for.
         if out.is_some() || (a.soft_out.is_none() && !want_colors) {
-            outs.add(out, index_bytes(out, &t.labels), binary_out)?;
+            add(&mut outs, out, index_bytes(out, &t.labels))?;
         }
         if let Some(sp) = &a.soft_out {
-            outs.add(Some(sp), matrix_bytes(Some(sp), t.soft.as_ref(), false), true)?;
+            add(&mut outs, Some(sp), matrix_bytes(Some(sp), t.soft.as_ref(), false))?;
         }
         if want_colors {
             colors1 = Some(tr::label_colors(&l1, &t.classes));
@@ -425,7 +404,7 @@ fn transfer(a: &Args) -> Result<()> {
                 )));
             }
             let g = apply(f.as_ref())?;
-            outs.add(out, matrix_bytes(out, g.as_ref(), one_d), binary_out)?;
+            add(&mut outs, out, matrix_bytes(out, g.as_ref(), one_d))?;
         }
         if want_colors {
             // Course figure 2.6: the source xyz scaled to [0,1]^3 are the colours; the target
@@ -441,19 +420,17 @@ fn transfer(a: &Args) -> Result<()> {
     }
     if let Some(p) = &a.colors_out {
         let m2 = colour_mesh(&s2, &a.mesh2, "--mesh2")?;
-        outs.add(Some(p), ply_bytes(&m2, colors2.as_ref().unwrap())?, true)?;
+        add(&mut outs, Some(p), ply_bytes(&m2, colors2.as_ref().unwrap())?)?;
     }
     if let Some(p) = &a.source_colors_out {
         let m1 = colour_mesh(&s1, &a.mesh1, "--mesh1")?;
-        outs.add(Some(p), ply_bytes(&m1, colors1.as_ref().unwrap())?, true)?;
+        add(&mut outs, Some(p), ply_bytes(&m1, colors1.as_ref().unwrap())?)?;
     }
-    outs.write()
+    outs.commit()
 }
 
 fn main() {
-    let a = Args::parse();
-    a.common.init();
-    run(TOOL, || {
+    fmtools::main(TOOL, |a: &Args| &a.common, |a| {
         let n_alg = [a.compose.is_some(), a.compose_p2p.is_some(), a.invert.is_some()].iter().filter(|&&b| b).count();
         if n_alg > 1 {
             return Err(usage("give only one of --compose, --compose-p2p, --invert"));
@@ -470,8 +447,8 @@ fn main() {
             if transfer_opts {
                 return Err(usage("--compose/--compose-p2p/--invert take no shapes and no transfer options"));
             }
-            return algebra(&a);
+            return algebra(a);
         }
-        transfer(&a)
+        transfer(a)
     })
 }

@@ -4,7 +4,7 @@
 use clap::Parser;
 use fmcore::error::Result;
 use fmcore::refine;
-use fmtools::{check_refined_outputs, read_fmap_for, read_spectra_pair, run, write_refined, CommonArgs, Progress};
+use fmtools::{read_fmap_for, read_spectra_pair, CommonArgs, Progress, RefinedOutputs};
 
 const TOOL: &str = "fm-zoomout";
 
@@ -39,25 +39,18 @@ struct Args {
     /// Size increase per iteration.
     #[arg(long, default_value_t = 1, value_name = "S")]
     step: usize,
-    /// Output: refined C12 .npy; default stdout.
-    #[arg(short, long, value_name = "OUT")]
-    output: Option<String>,
-    /// Also write the point map p2p_21 of the refined map (n2,) int64 .npy.
-    #[arg(long, value_name = "P21")]
-    p2p_out: Option<String>,
+    #[command(flatten)]
+    out: RefinedOutputs,
     #[command(flatten)]
     common: CommonArgs,
 }
 
 fn main() {
-    let args = Args::parse();
-    args.common.init();
-    run(TOOL, || body(&args))
+    fmtools::main(TOOL, |a: &Args| &a.common, body)
 }
 
 fn body(a: &Args) -> Result<()> {
-    let out = a.output.as_deref();
-    check_refined_outputs(out, a.p2p_out.as_deref())?;
+    a.out.check()?;
     let (s1, s2) = read_spectra_pair(&a.s1, &a.s2, &a.c12)?;
     // The search index needs only the spectra: built before C12 is read, it overlaps the
     // upstream's work when C12 comes down a pipe.
@@ -69,5 +62,5 @@ fn body(a: &Args) -> Result<()> {
     })
     .map_err(|e| if e.kind == fmcore::error::ErrorKind::Input { e.context("--k-final") } else { e })?;
     prog.done();
-    write_refined(out, a.p2p_out.as_deref(), &r, &s1, &s2, false)
+    a.out.write(&r, &s1, &s2, false)
 }
