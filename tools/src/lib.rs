@@ -3,10 +3,10 @@
 //! ([`Outputs`]: all the files of a run written to temporaries and renamed together, or stdout)
 //! and progress on stderr. Every tool is a thin shell: parse, read, call fmcore, write.
 
-use fmcore::array_io::{npy_f64, npy_i64, read_npy_i64};
+use fmcore::io::npy::{npy_f64, npy_i64, read_npy_i64};
 use fmcore::error::{check_finite, FmError, Result};
-use fmcore::formats::Spectrum;
-use fmcore::laplacian::{Laplacian, MassKind};
+use fmcore::Spectrum;
+use fmcore::operators::laplacian::{Laplacian, MassKind};
 use fmcore::Mesh;
 use faer::{Mat, MatRef};
 use std::io::{IsTerminal, Read, Write};
@@ -33,16 +33,8 @@ impl CommonArgs {
     /// from these two: `rayon::current_num_threads()` and the pool its `par_iter`/`join` run on,
     /// and `faer::get_global_parallelism()`.
     pub fn init(&self) {
-        let n = if self.threads == 0 {
-            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
-        } else {
-            self.threads
-        };
-        // The main thread is worker 0 of the pool: a join or parallel loop started by the tool then
-        // runs its first half in place instead of handing all of it to a sleeping worker and
-        // blocking (that handoff cost fm-eigs 35 % of its Gram-Schmidt time with one thread).
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).use_current_thread().build_global();
-        faer::set_global_parallelism(if n > 1 { faer::Par::rayon(n) } else { faer::Par::Seq });
+        // The one place in fmcore that sets the thread count (rayon's pool and faer's GEMMs).
+        fmcore::numerics::threads::init(self.threads);
     }
 }
 
@@ -136,7 +128,7 @@ pub fn read_input(path: &str) -> Result<Input> {
 /// A mesh (OFF, OBJ, PLY; from the extension, or sniffed for stdin).
 pub fn read_mesh(path: &str) -> Result<Mesh> {
     let bytes = read_input(path)?;
-    fmcore::mesh_io::read_mesh(&bytes, path).map_err(|e| e.context(display_name(path)))
+    fmcore::io::mesh::read_mesh(&bytes, path).map_err(|e| e.context(display_name(path)))
 }
 
 /// An fm-eigs spectrum `.npz`.
@@ -163,11 +155,11 @@ pub fn read_matrix_1d(path: &str) -> Result<(Mat<f64>, bool)> {
 /// [`read_matrix_1d`] of bytes read from `path`.
 fn matrix_from_bytes(bytes: &[u8], path: &str) -> Result<(Mat<f64>, bool)> {
     let name = display_name(path);
-    if fmcore::array_io::is_npy(bytes) {
+    if fmcore::io::npy::is_npy(bytes) {
         // Straight from the bytes into the columns (one pass; see read_npy_mat).
-        let m = fmcore::array_io::read_npy_mat(bytes, "array").map_err(|e| e.context(name))?;
-        fmcore::array_io::check_finite_mat(m.as_ref(), "array").map_err(|e| e.context(name))?;
-        return Ok((m, fmcore::array_io::npy_ndim(bytes) == Some(1)));
+        let m = fmcore::io::npy::read_npy_mat(bytes, "array").map_err(|e| e.context(name))?;
+        fmcore::io::npy::check_finite_mat(m.as_ref(), "array").map_err(|e| e.context(name))?;
+        return Ok((m, fmcore::io::npy::npy_ndim(bytes) == Some(1)));
     }
     let arr = parse_text_matrix(bytes).map_err(|e| e.context(name))?;
     check_finite(&arr.data, "array").map_err(|e| e.context(name))?;
@@ -176,12 +168,12 @@ fn matrix_from_bytes(bytes: &[u8], path: &str) -> Result<(Mat<f64>, bool)> {
 }
 
 /// A matrix input used in place when it can be: a 2-D f64 `.npy` file is viewed in its mapped
-/// pages ([`fmcore::array_io::npy_mat_layout`]; row-major for C order) instead of converted into
+/// pages ([`fmcore::io::npy::npy_mat_layout`]; row-major for C order) instead of converted into
 /// fresh memory (for a 4 MB descriptor file, some 1000 first-touched pages and a copy); anything
 /// else is read as [`read_matrix`] does.
 pub struct MatInput {
     bytes: Input,
-    layout: Option<fmcore::array_io::NpyMatLayout>,
+    layout: Option<fmcore::io::npy::NpyMatLayout>,
     owned: Mat<f64>,
 }
 
@@ -202,8 +194,8 @@ impl MatInput {
 /// [`read_matrix`] as a [`MatInput`] (same checks and messages).
 pub fn read_matrix_in_place(path: &str) -> Result<MatInput> {
     let bytes = read_input(path)?;
-    if fmcore::array_io::is_npy(&bytes) {
-        match fmcore::array_io::npy_mat_layout(&bytes, "array") {
+    if fmcore::io::npy::is_npy(&bytes) {
+        match fmcore::io::npy::npy_mat_layout(&bytes, "array") {
             Some(Ok(l)) => return Ok(MatInput { bytes, layout: Some(l), owned: Mat::zeros(0, 0) }),
             Some(Err(e)) => return Err(e.context(display_name(path))),
             None => {}
@@ -217,7 +209,7 @@ pub fn read_matrix_in_place(path: &str) -> Result<MatInput> {
 pub fn read_index_vec(path: &str) -> Result<Vec<i64>> {
     let bytes = read_input(path)?;
     let name = display_name(path);
-    if fmcore::array_io::is_npy(&bytes) {
+    if fmcore::io::npy::is_npy(&bytes) {
         let a = read_npy_i64(&bytes).map_err(|e| e.context(name))?;
         a.into_vec1("array").map_err(|e| e.context(name))
     } else {
@@ -231,7 +223,7 @@ pub fn read_index_vec(path: &str) -> Result<Vec<i64>> {
     }
 }
 
-fn parse_text_matrix(bytes: &[u8]) -> Result<fmcore::array_io::Array<f64>> {
+fn parse_text_matrix(bytes: &[u8]) -> Result<fmcore::io::npy::Array<f64>> {
     let text = std::str::from_utf8(bytes).map_err(|_| FmError::input("neither .npy nor text"))?;
     let mut data = Vec::new();
     let mut cols = None;
@@ -257,7 +249,7 @@ fn parse_text_matrix(bytes: &[u8]) -> Result<fmcore::array_io::Array<f64>> {
         rows += 1;
     }
     let c = cols.ok_or_else(|| FmError::input("empty file"))?;
-    Ok(fmcore::array_io::Array::new(vec![rows, c], data))
+    Ok(fmcore::io::npy::Array::new(vec![rows, c], data))
 }
 
 /// The one output path of the tools: a transaction over all the outputs of a run, single or
@@ -324,7 +316,7 @@ impl Outputs {
 
     /// A matrix as `.npy` (Fortran order).
     pub fn add_matrix(&mut self, path: Option<&str>, m: MatRef<'_, f64>) -> Result<()> {
-        self.add(path, |mut w| fmcore::array_io::write_npy_mat(&mut w, m))
+        self.add(path, |mut w| fmcore::io::npy::write_npy_mat(&mut w, m))
     }
 
     /// An index vector as `.npy` int64.
@@ -434,11 +426,11 @@ pub fn hstack(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
 /// fm-laplace and fm-eigs: the mesh `name` cleaned (its clean-up warnings printed) and its
 /// Laplacian with the mass `kind`.
 pub fn clean_laplacian(tool: &str, quiet: bool, name: &str, mesh: &Mesh, kind: MassKind) -> Result<(Laplacian, Mesh)> {
-    let (mesh, warnings) = fmcore::mesh_check::clean_mesh(mesh);
+    let (mesh, warnings) = fmcore::shape::check::clean_mesh(mesh);
     for w in &warnings {
         warn(tool, quiet, &format!("{name}: {w}"));
     }
-    let lap = fmcore::laplacian::laplacian(&mesh, kind).map_err(|e| e.context(name))?;
+    let lap = fmcore::operators::laplacian::laplacian(&mesh, kind).map_err(|e| e.context(name))?;
     Ok((lap, mesh))
 }
 
@@ -499,7 +491,7 @@ pub fn read_spectra_pair(s1: &str, s2: &str, third: &str) -> Result<(Spectrum, S
 /// k2 <= those of S2, else a one-line error naming `path`.
 pub fn read_fmap_for(path: &str, s1: &Spectrum, s2: &Spectrum) -> Result<Mat<f64>> {
     let c = read_matrix(path)?;
-    fmcore::transfer::check_fmap_fits(c.as_ref(), s1.k(), s2.k()).map_err(|e| e.context(display_name(path)))?;
+    fmcore::fmap::transfer::check_fmap_fits(c.as_ref(), s1.k(), s2.k()).map_err(|e| e.context(display_name(path)))?;
     Ok(c)
 }
 
@@ -526,7 +518,7 @@ impl RefinedOutputs {
 
     /// Write the refined C12 and, with `--p2p-out`, its point map p2p_21 (computed with the
     /// refinement's own search index), as one [`Outputs`] transaction.
-    pub fn write(&self, r: &fmcore::refine::Refined, s1: &Spectrum, s2: &Spectrum, adjoint: bool) -> Result<()> {
+    pub fn write(&self, r: &fmcore::fmap::refine::Refined, s1: &Spectrum, s2: &Spectrum, adjoint: bool) -> Result<()> {
         Outputs::with(|o| {
             if let Some(path) = self.p2p_out.as_deref() {
                 o.add_index_vec(Some(path), &r.p2p(s1.evecs.as_ref(), s2.evecs.as_ref(), adjoint)?)?;
@@ -633,7 +625,7 @@ mod tests {
         assert_eq!(names(&d).iter().filter(|n| n.contains(".tmp")).count(), 2);
         out.commit().unwrap();
         assert_eq!(names(&d), ["C12.npy", "p2p_21.npy"]);
-        assert_eq!(std::fs::read(&a).unwrap(), fmcore::array_io::npy_mat(m.as_ref()));
+        assert_eq!(std::fs::read(&a).unwrap(), fmcore::io::npy::npy_mat(m.as_ref()));
         assert_eq!(std::fs::read(&b).unwrap(), npy_i64(&[3], &[2, 0, 1]));
         std::fs::remove_dir_all(&d).unwrap();
     }

@@ -1,10 +1,10 @@
 //! fm-descriptors: point descriptors from a spectrum (HKS, WKS, their landmark versions, segment
 //! indicators), as pyFM 1.3.1's `FunctionalMapping.preprocess`. The maths is in
-//! fmcore::descriptors.
+//! fmcore::spectral::descriptors.
 
 use clap::Parser;
 use faer::Mat;
-use fmcore::descriptors::{self as ds, Kind, Params};
+use fmcore::spectral::descriptors::{self as ds, Kind, Params};
 use fmcore::error::FmError;
 use fmtools::{check_binary_stdout, display_name, hstack, read_index_vec, read_landmarks, read_spectrum_first, CommonArgs, Outputs};
 

@@ -2,10 +2,10 @@
 //! fm-laplace .npz), as the Spectrum .npz (evals, evecs, mass, vertices/faces).
 
 use clap::Parser;
-use fmcore::eigs::{laplacian_eigs, EigsOptions};
+use fmcore::spectral::eigs::{laplacian_eigs, EigsOptions};
 use fmcore::error::{FmError, Result};
-use fmcore::formats::{laplacian_from_npz, Spectrum};
-use fmcore::laplacian::MassKind;
+use fmcore::{io::formats::laplacian_from_npz, Spectrum};
+use fmcore::operators::laplacian::MassKind;
 use fmtools::{check_binary_stdout, clean_laplacian, display_name, read_input, warn, CommonArgs, Outputs, Progress};
 
 const TOOL: &str = "fm-eigs";
@@ -88,7 +88,7 @@ fn body(args: &Args) -> Result<()> {
     let name = display_name(&args.input);
     let quiet = args.common.quiet;
     let bytes = read_input(&args.input)?;
-    let (lap, mesh) = if fmcore::array_io::is_npz(&bytes) {
+    let (lap, mesh) = if fmcore::io::npy::is_npz(&bytes) {
         if args.mass.is_some() {
             return Err(FmError::usage("--mass applies to mesh inputs only (the Laplacian .npz carries its mass)"));
         }
@@ -108,7 +108,7 @@ fn body(args: &Args) -> Result<()> {
         (lap, mesh)
     } else {
         let kind: MassKind = args.mass.as_deref().unwrap_or("barycentric").parse()?;
-        let mesh = fmcore::mesh_io::read_mesh(&bytes, &args.input).map_err(|e| e.context(name))?;
+        let mesh = fmcore::io::mesh::read_mesh(&bytes, &args.input).map_err(|e| e.context(name))?;
         drop(bytes);
         let (lap, mesh) = clean_laplacian(TOOL, quiet, name, &mesh, kind)?;
         (lap, Some(mesh))

@@ -120,7 +120,7 @@ fn body(a: &Args) -> Result<()> {
     mesh.validate().map_err(|e| e.context(display_name(mesh_path)))?;
     let n1 = mesh.n_vertices();
     let p2p_raw = read_index_vec(map_path)?;
-    let p2p = eval::check_p2p(&p2p_raw, n1).map_err(|e| e.context(format!("{} vs {}", display_name(map_path), display_name(mesh_path))))?;
+    let p2p = fmcore::PointMap::from_i64(&p2p_raw, n1, None).map(fmcore::PointMap::into_vec).map_err(|e| e.context(format!("{} vs {}", display_name(map_path), display_name(mesh_path))))?;
     let n2 = p2p.len();
 
     let format = match a.gt_format {

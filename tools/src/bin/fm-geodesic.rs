@@ -68,7 +68,7 @@ fn main() {
             );
         }
         let s = sources.len();
-        let mut out = fmcore::array_io::npy_header(if args.f32 { "<f4" } else { "<f8" }, true, &[n, s]);
+        let mut out = fmcore::io::npy::npy_header(if args.f32 { "<f4" } else { "<f8" }, true, &[n, s]);
         out.reserve(n * s * if args.f32 { 4 } else { 8 });
         // Column blocks, so --all never holds more than one block of f64 besides the output.
         let block = (args.batch * 8).max(1);

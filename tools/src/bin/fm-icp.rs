@@ -1,9 +1,9 @@
 //! fm-icp: refine a functional map by spectral ICP (Ovsjanikov et al. 2012, section 6.1; course
-//! sections 2.5.2 and 7.3.1), as pyFM's `icp_refine`. The maths is in fmcore::refine.
+//! sections 2.5.2 and 7.3.1), as pyFM's `icp_refine`. The maths is in fmcore::fmap::refine.
 
 use clap::Parser;
 use fmcore::error::Result;
-use fmcore::refine;
+use fmcore::fmap::refine;
 use fmtools::{read_fmap_for, read_spectra_pair, CommonArgs, Progress, RefinedOutputs};
 
 const TOOL: &str = "fm-icp";

@@ -3,9 +3,9 @@
 
 use clap::Parser;
 use fmcore::error::Result;
-use fmcore::formats::laplacian_to_npz;
-use fmcore::laplacian::MassKind;
-use fmcore::mesh_check::check_mesh;
+use fmcore::io::formats::laplacian_to_npz;
+use fmcore::operators::laplacian::MassKind;
+use fmcore::shape::check::check_mesh;
 use fmtools::{check_binary_stdout, clean_laplacian, display_name, read_mesh, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-laplace";

@@ -1,10 +1,10 @@
 //! fm-p2p: convert a functional map into a point-to-point map, or back (course sections 2.5.1,
-//! 7.1-7.3; pyFM's `FM_to_p2p` and `p2p_to_FM`). The maths is in fmcore::p2p, the nearest
+//! 7.1-7.3; pyFM's `FM_to_p2p` and `p2p_to_FM`). The maths is in fmcore::fmap::convert, the nearest
 //! neighbours in fmcore::knn.
 
 use clap::Parser;
 use fmcore::error::{FmError, Result};
-use fmcore::p2p;
+use fmcore::fmap::convert;
 use fmtools::{check_outputs, display_name, read_fmap_for, read_index_vec, read_spectra_pair, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-p2p";
@@ -73,8 +73,8 @@ fn body(a: &Args) -> Result<()> {
         let phi1 = s1.basis(k1).map_err(|e| e.context(format!("{} (--k1)", display_name(&a.s1))))?;
         let phi2 = s2.basis(k2).map_err(|e| e.context(format!("{} (--k2)", display_name(&a.s2))))?;
         let raw = read_index_vec(&a.input)?;
-        let p = p2p::check_p2p(&raw, s1.n(), s2.n()).map_err(|e| e.context(display_name(&a.input)))?;
-        let c = p2p::p2p_to_fmap(&p, phi1, phi2, &s2.mass)?;
+        let p = fmcore::PointMap::from_i64(&raw, s1.n(), Some(s2.n())).map(fmcore::PointMap::into_vec).map_err(|e| e.context(display_name(&a.input)))?;
+        let c = convert::p2p_to_fmap(&p, phi1, phi2, &s2.mass)?;
         return Outputs::with(|o| o.add_matrix(out, c.as_ref()));
     }
     let c = read_fmap_for(&a.input, &s1, &s2)?;
@@ -88,9 +88,9 @@ fn body(a: &Args) -> Result<()> {
                 s2.n()
             )));
         }
-        p2p::fmap_to_p2p_bijective(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), a.adjoint)?
+        convert::fmap_to_p2p_bijective(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), a.adjoint)?
     } else {
-        p2p::fmap_to_p2p(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), a.adjoint)?
+        convert::fmap_to_p2p(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), a.adjoint)?
     };
     Outputs::with(|o| o.add_index_vec(out, &p))
 }

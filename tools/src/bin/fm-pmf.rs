@@ -1,8 +1,9 @@
 //! fm-pmf: Product Manifold Filter (Vestner et al. 2017; course section 7.5). The maths is in
-//! fmcore::pmf, geodesics in fmcore::geodesic, the assignment solver in fmcore::assignment.
+//! fmcore::matching::pmf, geodesics in fmcore::geodesic, the assignment solver in fmcore::matching::assignment.
 use clap::Parser;
 use fmcore::error::{FmError, Result};
-use fmcore::pmf::{check_map, pmf, PmfParams};
+use fmcore::matching::pmf::{pmf, PmfParams};
+use fmcore::PointMap;
 use fmtools::{check_binary_stdout, check_report_stdout, display_name, read_index_vec, read_mesh, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-pmf";
@@ -93,11 +94,11 @@ fn body(a: &Args) -> Result<()> {
     let m2 = read_mesh(&a.mesh2)?;
     let (n1, n2) = (m1.n_vertices(), m2.n_vertices());
     let raw = read_index_vec(&a.p21)?;
-    let p = check_map(&raw, n1, n2).map_err(|e| {
+    let p = PointMap::from_i64(&raw, n1, Some(n2)).map(PointMap::into_vec).map_err(|e| {
         e.context(format!("{} (mesh 1 {}: {n1} vertices, mesh 2 {}: {n2})", display_name(&a.p21), display_name(&a.mesh1), display_name(&a.mesh2)))
     })?;
     for (m, path) in [(&m1, &a.mesh1), (&m2, &a.mesh2)] {
-        let (_, k) = fmcore::geodesic::components(m);
+        let (_, k) = fmcore::shape::topology::components(m);
         if k > 1 {
             return Err(FmError::input(format!(
                 "{}: the mesh has {k} connected components; fm-pmf needs connected meshes (geodesic distances \

@@ -1,11 +1,12 @@
 //! fm-solve: the functional map C12 from two spectra and their descriptors (pyFM 1.3.1's
-//! `FunctionalMapping.fit`). The maths is in fmcore::fmap_solve.
+//! `FunctionalMapping.fit`). The maths is in fmcore::fmap::solve.
 
 use clap::Parser;
-use fmcore::descriptors::{self as ds, Kind};
+use fmcore::spectral::descriptors::{self as ds, Kind};
 use fmcore::error::{FmError, Result};
-use fmcore::fmap_solve::{self as fs, Init, Method, ShapeData, SolveOptions, Weights};
-use fmcore::formats::Spectrum;
+use fmcore::fmap::energy::{TermOptions, Weights};
+use fmcore::fmap::solve::{self as fs, Init, Method, ShapeData, SolveOptions};
+use fmcore::Spectrum;
 use fmcore::Mesh;
 use fmtools::{
     check_binary_stdout, check_report_stdout, display_name, hstack, read_landmarks, read_matrix, read_matrix_in_place, read_mesh, read_spectrum_first, warn,
@@ -104,10 +105,10 @@ struct Args {
     /// Initial map from a file (k2 x k1 .npy or text) instead of --init.
     #[arg(long, value_name = "C0")]
     init_map: Option<String>,
-    /// Solver: auto (closed form when only descr+lap are on), lbfgs, closed.
+    /// Solver: auto (closed form when only descr+lap are on), cg (preconditioned conjugate gradient; `lbfgs` is accepted as its old name), closed.
     #[arg(long, value_enum, default_value_t = MethodArg::Auto)]
     method: MethodArg,
-    /// L-BFGS stop: max |gradient| (pyFM/SciPy use 1e-5; tighter here so the energy is never above pyFM's).
+    /// Solver stop: max |gradient| (pyFM/SciPy use 1e-5; tighter here so the energy is never above pyFM's).
     #[arg(long, default_value_t = 1e-6, value_name = "TOL")]
     pgtol: f64,
     /// Drop descriptor recombinations with singular value below TOL * the largest (TOL / 3
@@ -115,7 +116,7 @@ struct Args {
     /// the minimiser far less; 0 keeps all.
     #[arg(long, default_value_t = 3e-6, value_name = "TOL")]
     reduce_tol: f64,
-    /// L-BFGS iteration limit.
+    /// Iteration limit of the conjugate gradient.
     #[arg(long, default_value_t = 20000, value_name = "N")]
     max_iter: usize,
     /// Write a JSON report (energies, weights, iterations) to this file.
@@ -163,10 +164,11 @@ impl From<InitArg> for Init {
 /// `--method`: the solver.
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 enum MethodArg {
-    /// Closed form when only the descriptor and Laplacian terms are on, else L-BFGS.
+    /// Closed form when only the descriptor and Laplacian terms are on, else CG.
     Auto,
-    /// L-BFGS on the whole energy.
-    Lbfgs,
+    /// Preconditioned conjugate gradient on the whole (quadratic) energy.
+    #[value(alias = "lbfgs")]
+    Cg,
     /// Closed form, row by row.
     Closed,
 }
@@ -175,7 +177,7 @@ impl From<MethodArg> for Method {
     fn from(m: MethodArg) -> Method {
         match m {
             MethodArg::Auto => Method::Auto,
-            MethodArg::Lbfgs => Method::Lbfgs,
+            MethodArg::Cg => Method::Cg,
             MethodArg::Closed => Method::ClosedForm,
         }
     }
@@ -298,15 +300,18 @@ fn main() {
             None => None,
         };
         let opts = SolveOptions {
-            weights: Weights { descr: args.w_descr, lap: args.w_lap, dcomm: args.w_dcomm, orient: w_orient },
-            orient_reversing: args.orient_reversing,
-            resolvent: !args.no_resolvent,
-            gamma: args.resolvent_gamma,
+            weights: Weights { descr: args.w_descr, lap: args.w_lap, dcomm: args.w_dcomm, orient: w_orient, landmarks: 0.0 },
+            terms: TermOptions {
+                orient_reversing: args.orient_reversing,
+                resolvent: !args.no_resolvent,
+                gamma: args.resolvent_gamma,
+                reduce_tol: args.reduce_tol,
+                landmarks: None,
+            },
             init: args.init.into(),
             method: args.method.into(),
             pgtol: args.pgtol,
             max_iter: args.max_iter,
-            reduce_tol: args.reduce_tol,
             init_c,
             ..SolveOptions::default()
         };
@@ -314,14 +319,17 @@ fn main() {
         let sh2 = ShapeData { evals: &s2.evals, evecs: s2.evecs.as_ref(), mass: &s2.mass, descr: d2.view(), mesh: m2.as_ref() };
         let t0 = std::time::Instant::now();
         let sol = fs::solve(&sh1, &sh2, k1, k2, &opts)?;
+        let names = ["descr", "lap", "dcomm", "orient"];
+        let rank = |n: &str| sol.term(n).map_or(0, |t| t.rank);
         let secs = t0.elapsed().as_secs_f64();
         if !sol.converged {
             warn(TOOL, args.common.quiet, &format!("solver did not converge ({})", sol.message));
         }
         let report = serde_json::json!({
-            "k1": k1, "k2": k2, "n_descr": d1.view().ncols(), "rank": sol.rank, "rank_orient": sol.rank_orient,
+            "k1": k1, "k2": k2, "n_descr": d1.view().ncols(), "rank": rank("dcomm"), "rank_orient": rank("orient"),
             "weights": {"descr": args.w_descr, "lap": args.w_lap, "dcomm": args.w_dcomm, "orient": w_orient},
-            "mu": sol.mu, "terms": {"descr": sol.terms[0], "lap": sol.terms[1], "dcomm": sol.terms[2], "orient": sol.terms[3]},
+            "mu": names.map(|n| sol.term(n).map_or(0.0, |t| t.mu)),
+            "terms": names.iter().map(|&n| (n.to_string(), serde_json::json!(sol.term(n).map_or(0.0, |t| t.value)))).collect::<serde_json::Map<String, serde_json::Value>>(),
             "energy": sol.energy, "method": sol.method, "iterations": sol.n_iter, "evaluations": sol.n_eval,
             "converged": sol.converged, "message": sol.message, "seconds": secs,
             "timings": sol.timings.iter().map(|(k, v)| serde_json::json!([k, v])).collect::<Vec<_>>(),

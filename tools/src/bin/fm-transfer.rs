@@ -1,13 +1,15 @@
 //! fm-transfer: use a map. Transfer functions, segmentations and coordinates (as colours) from
 //! shape 1 to shape 2 through a functional map or a point map; compose and invert maps.
-//! The maths is in fmcore::transfer (course sections 2.4.6 and 2.7.1).
+//! The maths is in fmcore::fmap::transfer (course sections 2.4.6 and 2.7.1).
 
 use clap::Parser;
 use faer::{Mat, MatRef};
-use fmcore::array_io::{is_npz, npy_f64, npy_i64, npy_mat, NpzIn};
+use fmcore::io::npy::{is_npz, npy_f64, npy_i64, npy_mat, NpzIn};
 use fmcore::error::{check_finite, FmError, Result};
-use fmcore::formats::Spectrum;
-use fmcore::transfer::{self as tr, InvertMethod};
+use fmcore::Spectrum;
+use fmcore::fmap::algebra::{self, InvertMethod};
+use fmcore::fmap::transfer as tr;
+use fmcore::PointMap;
 use fmcore::Mesh;
 use fmtools::{check_binary_stdout, display_name, read_index_vec, read_input, read_matrix, read_matrix_1d, read_mesh, CommonArgs, Outputs};
 use std::path::Path;
@@ -142,7 +144,7 @@ fn read_shape(path: &str, allow_mesh: bool) -> Result<Shape> {
         let mesh = s.mesh.clone();
         Ok(Shape { name, spectrum: Some(s), mesh, n })
     } else {
-        let m = fmcore::mesh_io::read_mesh(&bytes, path).map_err(|e| e.context(&name))?;
+        let m = fmcore::io::mesh::read_mesh(&bytes, path).map_err(|e| e.context(&name))?;
         Ok(Shape { name, spectrum: None, n: m.n_vertices(), mesh: Some(m) })
     }
 }
@@ -233,7 +235,7 @@ fn add(outs: &mut Outputs, path: Option<&str>, bytes: Vec<u8>) -> Result<()> {
 }
 
 fn ply_bytes(mesh: &Mesh, colors: &[[u8; 3]]) -> Result<Vec<u8>> {
-    Ok(fmcore::mesh_io::write_ply(mesh, Some(colors)))
+    Ok(fmcore::io::mesh::write_ply(mesh, Some(colors)))
 }
 
 fn usage(msg: &str) -> FmError {
@@ -246,16 +248,16 @@ fn algebra(a: &Args) -> Result<()> {
     if let Some(v) = &a.compose {
         let c12 = read_matrix(&v[0])?;
         let c23 = read_matrix(&v[1])?;
-        let c13 = tr::compose_fmaps(c12.as_ref(), c23.as_ref())
+        let c13 = algebra::compose_fmaps(c12.as_ref(), c23.as_ref())
             .map_err(|e| e.context(format!("{} then {}", display_name(&v[0]), display_name(&v[1]))))?;
         add(&mut outs, out, matrix_bytes(out, c13.as_ref(), false))?;
     } else if let Some(v) = &a.compose_p2p {
         let p21 = read_index_vec(&v[0])?;
         let p32 = read_index_vec(&v[1])?;
         // Shape 1's size is unknown here: only non-negativity of p2p_21 can be checked.
-        let p21 = tr::check_p2p(&p21, usize::MAX, None, display_name(&v[0]))?;
-        let p32 = tr::check_p2p(&p32, usize::MAX, None, display_name(&v[1]))?;
-        let p31 = tr::compose_p2p(&p21, &p32).map_err(|e| e.context(display_name(&v[1])))?;
+        let p21 = PointMap::from_i64(&p21, usize::MAX, None).map_err(|e| e.context(display_name(&v[0])))?.into_vec();
+        let p32 = PointMap::from_i64(&p32, usize::MAX, None).map_err(|e| e.context(display_name(&v[1])))?.into_vec();
+        let p31 = algebra::compose_p2p(&p21, &p32).map_err(|e| e.context(display_name(&v[1])))?;
         let p31: Vec<i64> = p31.iter().map(|&x| x as i64).collect();
         add(&mut outs, out, index_bytes(out, &p31))?;
     } else if let Some(p) = &a.invert {
@@ -264,7 +266,7 @@ fn algebra(a: &Args) -> Result<()> {
         if !(a.ortho_tol >= 0.0) {
             return Err(usage("--ortho-tol must be a non-negative number"));
         }
-        let (c21, rep) = tr::invert_fmap(c12.as_ref(), method, a.ortho_tol).map_err(|e| e.context(display_name(p)))?;
+        let (c21, rep) = algebra::invert_fmap(c12.as_ref(), method, a.ortho_tol).map_err(|e| e.context(display_name(p)))?;
         let why = match (a.invert_method, rep.method) {
             (InvertArg::Auto, "transpose") => format!("orthonormal within {:e}", a.ortho_tol),
             (InvertArg::Auto, _) if !rep.square => "not square".to_string(),
@@ -339,7 +341,7 @@ fn transfer(a: &Args) -> Result<()> {
     } else {
         let pp = a.p2p.as_ref().unwrap();
         let raw = read_index_vec(pp)?;
-        let p = tr::check_p2p(&raw, s1.n, Some(s2.n), display_name(pp))?;
+        let p = PointMap::from_i64(&raw, s1.n, Some(s2.n)).map_err(|e| e.context(display_name(pp)))?.into_vec();
         Map::P { p }
     };
     let apply = |f: MatRef<'_, f64>| -> Result<Mat<f64>> {

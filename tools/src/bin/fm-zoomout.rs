@@ -1,9 +1,9 @@
 //! fm-zoomout: refine a functional map by spectral upsampling (ZoomOut, Melzi et al. 2019), as
-//! pyFM's `zoomout_refine`. The maths is in fmcore::refine.
+//! pyFM's `zoomout_refine`. The maths is in fmcore::fmap::refine.
 
 use clap::Parser;
 use fmcore::error::Result;
-use fmcore::refine;
+use fmcore::fmap::refine;
 use fmtools::{read_fmap_for, read_spectra_pair, CommonArgs, Progress, RefinedOutputs};
 
 const TOOL: &str = "fm-zoomout";
