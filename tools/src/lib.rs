@@ -43,15 +43,27 @@ impl CommonArgs {
 /// one place, before any work), run `body`, and on error print `TOOL: MESSAGE` (one line) and
 /// exit 1 (2 for usage errors). `common` picks the flattened [`CommonArgs`] out of the arguments:
 /// `fn main() { fmtools::main(TOOL, |a: &Args| &a.common, body) }`.
-pub fn main<A: clap::Parser>(tool: &str, common: fn(&A) -> &CommonArgs, body: impl FnOnce(&A) -> Result<()>) -> ! {
+pub fn main<A: clap::Parser + clap::CommandFactory>(tool: &str, common: fn(&A) -> &CommonArgs, body: impl FnOnce(&A) -> Result<()>) -> ! {
     let args = A::parse();
     common(&args).init();
     match body(&args) {
         Ok(()) => std::process::exit(0),
         Err(e) => {
-            eprintln!("{tool}: {e}");
+            let msg = if e.kind == fmcore::error::ErrorKind::Usage { flag_words(&A::command(), &e.to_string()) } else { e.to_string() };
+            eprintln!("{tool}: {msg}");
             std::process::exit(e.exit_code())
         }
+    }
+}
+
+/// fmcore names its parameters as in its API (`k_final must ...`); a usage error that opens with
+/// the name of one of the tool's arguments is reported with its flag (`--k-final must ...`).
+/// This keeps command-line words out of the library.
+fn flag_words(cmd: &clap::Command, msg: &str) -> String {
+    let word = msg.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).next().unwrap_or("");
+    match cmd.get_arguments().find(|a| a.get_id().as_str() == word).and_then(|a| a.get_long()) {
+        Some(long) if !word.is_empty() => format!("--{long}{}", &msg[word.len()..]),
+        _ => msg.to_string(),
     }
 }
 

@@ -118,7 +118,7 @@ pub fn fmap_to_p2p_indexed(
 pub fn fmap_to_p2p_bijective(c12: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<Vec<usize>> {
     let (n1, n2) = (phi1.nrows(), phi2.nrows());
     if n1 != n2 {
-        return Err(FmError::usage(format!("--bijective needs shapes with the same number of vertices (got {n1} and {n2})")));
+        return Err(FmError::usage(format!("the bijective conversion needs shapes with the same number of vertices (got {n1} and {n2})")));
     }
     let (x, q) = embeddings(c12, phi1, phi2, adjoint)?;
     let cost = sq_dist_matrix(q.as_ref(), x.as_ref());

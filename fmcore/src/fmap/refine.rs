@@ -152,11 +152,11 @@ pub fn zoomout_indexed(
 ) -> Result<Refined> {
     let (k2, k1) = c12.shape();
     if step == 0 {
-        return Err(FmError::usage("--step must be at least 1"));
+        return Err(FmError::usage("step must be at least 1"));
     }
     let kmax = k1.max(k2);
     if k_final < kmax {
-        return Err(FmError::usage(format!("--k-final {k_final} is smaller than the functional map ({k2}x{k1})")));
+        return Err(FmError::usage(format!("k_final {k_final} is smaller than the functional map ({k2}x{k1})")));
     }
     let grow = k_final - kmax;
     if k1 + grow > phi1.ncols() {

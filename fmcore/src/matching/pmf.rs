@@ -95,22 +95,22 @@ impl Default for PmfParams {
 impl PmfParams {
     pub fn check(&self) -> Result<()> {
         if !(self.sigma > 0.0 && self.sigma.is_finite()) {
-            return Err(FmError::usage(format!("--sigma must be positive, got {}", self.sigma)));
+            return Err(FmError::usage(format!("sigma must be positive, got {}", self.sigma)));
         }
         if !(self.sigma_decay > 0.0 && self.sigma_decay <= 1.0) {
-            return Err(FmError::usage(format!("--sigma-decay must be in (0, 1], got {}", self.sigma_decay)));
+            return Err(FmError::usage(format!("sigma_decay must be in (0, 1], got {}", self.sigma_decay)));
         }
         if self.iters == 0 {
-            return Err(FmError::usage("--iters must be at least 1"));
+            return Err(FmError::usage("iters must be at least 1"));
         }
         if !(self.truncate > 0.0 && self.truncate.is_finite()) {
-            return Err(FmError::usage(format!("--truncate must be positive, got {}", self.truncate)));
+            return Err(FmError::usage(format!("truncate must be positive, got {}", self.truncate)));
         }
         if self.max_neighbours < 1 || self.candidates < 1 {
-            return Err(FmError::usage("--neighbours and --candidates must be at least 1"));
+            return Err(FmError::usage("max_neighbours and candidates must be at least 1"));
         }
         if self.samples == Some(0) {
-            return Err(FmError::usage("--samples must be at least 1"));
+            return Err(FmError::usage("samples must be at least 1"));
         }
         Ok(())
     }

@@ -718,7 +718,7 @@ fn krylov_schur(
         stats.restarts += 1;
         if stats.restarts > opts.max_restarts {
             return Err(FmError::numeric(format!(
-                "eigensolver did not converge: {} of {k} eigenpairs after {} restarts (try a larger --tol)",
+                "eigensolver did not converge: {} of {k} eigenpairs after {} restarts (try a larger tolerance)",
                 l + nconv,
                 opts.max_restarts
             )));
