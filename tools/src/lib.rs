@@ -533,7 +533,7 @@ impl RefinedOutputs {
     pub fn write(&self, r: &fmcore::fmap::refine::Refined, s1: &Spectrum, s2: &Spectrum, adjoint: bool) -> Result<()> {
         Outputs::with(|o| {
             if let Some(path) = self.p2p_out.as_deref() {
-                o.add_index_vec(Some(path), &r.p2p(s1.evecs.as_ref(), s2.evecs.as_ref(), adjoint)?)?;
+                o.add_index_vec(Some(path), &r.p2p(s1, s2, adjoint)?)?;
             }
             o.add_matrix(self.output.as_deref(), r.c12.as_ref())
         })

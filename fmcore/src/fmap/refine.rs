@@ -6,6 +6,7 @@
 
 use crate::error::{FmError, Result};
 use crate::knn::clustered::ClusterIndex;
+use crate::spectral::Spectrum;
 use crate::fmap::convert::{fmap_to_p2p_indexed, p2p_to_fmap};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
@@ -53,22 +54,16 @@ impl Refined {
     /// p2p_21 of the refined map (pyFM's `FM_to_p2p` on it), searched with the loop's cluster
     /// index and its last map as the bound: the same exact map as [`crate::fmap::convert::fmap_to_p2p`],
     /// without building a second index. `phi1`/`phi2` are the bases given to the refinement.
-    pub fn p2p(&self, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, adjoint: bool) -> Result<Vec<usize>> {
-        fmap_to_p2p_indexed(self.c12.as_ref(), phi1, phi2, adjoint, self.index.as_ref(), self.last_p2p.as_deref())
+    pub fn p2p(&self, s1: &Spectrum, s2: &Spectrum, adjoint: bool) -> Result<Vec<usize>> {
+        fmap_to_p2p_indexed(self.c12.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), adjoint, self.index.as_ref(), self.last_p2p.as_deref())
     }
 }
 
 /// Spectral ICP (pyFM `icp_refine`): repeat { p2p_21 = NN(C12); C12 = Procrustes(Phi2^T M2
 /// Phi1[p2p_21]) } on the first k1, k2 eigenvectors, where (k2, k1) is the shape of `c12`.
 /// `phi1`/`phi2` may hold more columns; only the first k1/k2 are used.
-pub fn icp(
-    c12: MatRef<'_, f64>,
-    phi1: MatRef<'_, f64>,
-    phi2: MatRef<'_, f64>,
-    mass2: &[f64],
-    opt: IcpOptions,
-    on_iter: &mut dyn FnMut(usize),
-) -> Result<Refined> {
+pub fn icp(c12: MatRef<'_, f64>, s1: &Spectrum, s2: &Spectrum, opt: IcpOptions, on_iter: &mut dyn FnMut(usize)) -> Result<Refined> {
+    let (phi1, phi2, mass2) = (s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass[..]);
     let (k2, k1) = c12.shape();
     if k1 > phi1.ncols() || k2 > phi2.ncols() {
         return Err(FmError::input(format!("the functional map is {k2}x{k1} but the bases have {} and {} vectors", phi1.ncols(), phi2.ncols())));
@@ -110,17 +105,8 @@ fn max_abs_diff(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
 /// both sizes grow by `step` per iteration until the larger one reaches `k_final` (the last step
 /// is shortened if `step` does not divide the distance; pyFM's `nit` is `(k_final - k) / step`).
 /// The result is not orthogonalised, as in pyFM.
-pub fn zoomout(
-    c12: MatRef<'_, f64>,
-    phi1: MatRef<'_, f64>,
-    phi2: MatRef<'_, f64>,
-    mass2: &[f64],
-    k_final: usize,
-    step: usize,
-    on_iter: &mut dyn FnMut(usize, usize),
-) -> Result<Refined> {
-    let index = zoomout_index(phi1, phi2, k_final);
-    zoomout_indexed(c12, phi1, phi2, mass2, k_final, step, index, on_iter)
+pub fn zoomout(c12: MatRef<'_, f64>, s1: &Spectrum, s2: &Spectrum, k_final: usize, step: usize, on_iter: &mut dyn FnMut(usize, usize)) -> Result<Refined> {
+    zoomout_indexed(c12, s1, s2, k_final, step, zoomout_index(s1, s2, k_final), on_iter)
 }
 
 /// The search index of a ZoomOut to `k_final` (clusters of the first `k_final` columns of both
@@ -128,7 +114,8 @@ pub fn zoomout(
 /// does not depend on C12: fm-zoomout builds it before reading C12, so that in a pipe
 /// (`fm-solve ... | fm-zoomout ... -`) this work overlaps the upstream's. Any index gives the
 /// same (exact) maps; this one is what [`zoomout`] uses.
-pub fn zoomout_index(phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, k_final: usize) -> Option<ClusterIndex> {
+pub fn zoomout_index(s1: &Spectrum, s2: &Spectrum, k_final: usize) -> Option<ClusterIndex> {
+    let (phi1, phi2) = (s1.evecs.as_ref(), s2.evecs.as_ref());
     let (d1, d2) = (k_final.min(phi1.ncols()), k_final.min(phi2.ncols()));
     // The loop's two large buffers at their final sizes, on this thread (the one that will run
     // the loop): the moved embedding, then the pulled-back basis, share the f64 one; the
@@ -139,17 +126,16 @@ pub fn zoomout_index(phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>, k_final: usiz
 }
 
 /// [`zoomout`] with a given search index (from [`zoomout_index`] on the same bases).
-#[allow(clippy::too_many_arguments)]
 pub fn zoomout_indexed(
     c12: MatRef<'_, f64>,
-    phi1: MatRef<'_, f64>,
-    phi2: MatRef<'_, f64>,
-    mass2: &[f64],
+    s1: &Spectrum,
+    s2: &Spectrum,
     k_final: usize,
     step: usize,
     index: Option<ClusterIndex>,
     on_iter: &mut dyn FnMut(usize, usize),
 ) -> Result<Refined> {
+    let (phi1, phi2, mass2) = (s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass[..]);
     let (k2, k1) = c12.shape();
     if step == 0 {
         return Err(FmError::usage("step must be at least 1"));
@@ -224,20 +210,25 @@ mod tests {
         }
     }
 
+    fn spectrum(evecs: Mat<f64>, mass: Vec<f64>) -> Spectrum {
+        Spectrum { evals: vec![0.0; evecs.ncols()], evecs, mass, mesh: None }
+    }
+
     #[test]
     fn zoomout_and_icp_fix_the_identity() {
         // Identical shapes, identity initial map: both refinements keep the identity.
         let n = 80;
         let (phi, m) = crate::fmap::convert::tests_support::toy_basis(n, 20, 5);
+        let s = spectrum(phi, m);
         let c = Mat::from_fn(6, 6, |i, j| if i == j { 1.0 } else { 0.0 });
-        let z = zoomout(c.as_ref(), phi.as_ref(), phi.as_ref(), &m, 20, 3, &mut |_, _| {}).unwrap();
+        let z = zoomout(c.as_ref(), &s, &s, 20, 3, &mut |_, _| {}).unwrap();
         assert_eq!(z.c12.shape(), (20, 20));
         assert_eq!(z.iterations, 5); // 6 -> 9 -> 12 -> 15 -> 18 -> 20
         let eye = Mat::from_fn(20, 20, |i, j| if i == j { 1.0 } else { 0.0 });
         assert!(max_abs_diff(z.c12.as_ref(), eye.as_ref()) < 1e-10);
-        let r = icp(c.as_ref(), phi.as_ref(), phi.as_ref(), &m, IcpOptions { iters: 0, ..Default::default() }, &mut |_| {}).unwrap();
+        let r = icp(c.as_ref(), &s, &s, IcpOptions { iters: 0, ..Default::default() }, &mut |_| {}).unwrap();
         assert_eq!(r.iterations, 1);
-        assert!(zoomout(c.as_ref(), phi.as_ref(), phi.as_ref(), &m, 21, 1, &mut |_, _| {}).is_err());
+        assert!(zoomout(c.as_ref(), &s, &s, 21, 1, &mut |_, _| {}).is_err());
     }
 
     #[test]
@@ -246,14 +237,15 @@ mod tests {
         // non-square C12 the loop then uses fewer columns of one basis than the index holds; the
         // maps must still be exactly those of the brute-force search (no index) and of zoomout().
         let n = 3000; // above knn_clustered::MIN_POINTS, so an index is really built
-        let (phi1, _) = crate::fmap::convert::tests_support::toy_basis(n, 24, 7);
+        let (phi1, m1) = crate::fmap::convert::tests_support::toy_basis(n, 24, 7);
         let (phi2, m2) = crate::fmap::convert::tests_support::toy_basis(n, 24, 8);
+        let (s1, s2) = (spectrum(phi1, m1), spectrum(phi2, m2));
         let c = Mat::from_fn(12, 10, |i, j| if i == j { 1.0 } else { 0.05 * ((i * 3 + j * 5) % 7) as f64 - 0.15 });
-        let run = |ix: Option<ClusterIndex>| zoomout_indexed(c.as_ref(), phi1.as_ref(), phi2.as_ref(), &m2, 20, 2, ix, &mut |_, _| {}).unwrap();
-        let ix = zoomout_index(phi1.as_ref(), phi2.as_ref(), 20);
+        let run = |ix: Option<ClusterIndex>| zoomout_indexed(c.as_ref(), &s1, &s2, 20, 2, ix, &mut |_, _| {}).unwrap();
+        let ix = zoomout_index(&s1, &s2, 20);
         assert!(ix.is_some());
         let (pre, brute) = (run(ix), run(None));
-        let own = zoomout(c.as_ref(), phi1.as_ref(), phi2.as_ref(), &m2, 20, 2, &mut |_, _| {}).unwrap();
+        let own = zoomout(c.as_ref(), &s1, &s2, 20, 2, &mut |_, _| {}).unwrap();
         assert_eq!(pre.c12.shape(), (20, 18));
         for r in [&brute, &own] {
             assert_eq!(pre.last_p2p, r.last_p2p);
@@ -276,7 +268,7 @@ mod bench {
         let t0 = std::time::Instant::now();
         let mut last = 0.0;
         let mut rows = Vec::new();
-        zoomout(c20.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, 100, 1, &mut |it, k| {
+        zoomout(c20.as_ref(), &s1, &s2, 100, 1, &mut |it, k| {
             let t = t0.elapsed().as_secs_f64();
             rows.push((it, k, t - last));
             last = t;

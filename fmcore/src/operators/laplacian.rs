@@ -204,12 +204,7 @@ pub fn laplacian(mesh: &Mesh, kind: MassKind) -> Result<Laplacian> {
 mod tests {
     use super::*;
 
-    fn tetra() -> Mesh {
-        Mesh::new(
-            vec![[0., 0., 0.], [1., 0., 0.], [0., 1., 0.], [0., 0., 1.]],
-            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-        )
-    }
+    use crate::shape::primitives::tetrahedron as tetra;
 
     fn dense(a: &SparseColMat<usize, f64>) -> Vec<Vec<f64>> {
         let n = a.nrows();

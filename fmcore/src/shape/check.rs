@@ -236,12 +236,7 @@ pub fn clean_mesh(mesh: &Mesh) -> (Mesh, Vec<String>) {
 mod tests {
     use super::*;
 
-    fn tetra() -> Mesh {
-        Mesh::new(
-            vec![[0., 0., 0.], [1., 0., 0.], [0., 1., 0.], [0., 0., 1.]],
-            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-        )
-    }
+    use crate::shape::primitives::tetrahedron as tetra;
 
     fn square() -> Mesh {
         Mesh::new(vec![[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]], vec![[0, 1, 2], [0, 2, 3]])

@@ -80,6 +80,12 @@ pub fn icosphere(subdivisions: usize) -> Mesh {
     Mesh::new(v, f)
 }
 
+/// The corner tetrahedron: vertices 0, e_x, e_y, e_z, outward-oriented faces (three right
+/// triangles of area 1/2 and an equilateral one of area sqrt(3)/2).
+pub fn tetrahedron() -> Mesh {
+    Mesh::new(vec![[0., 0., 0.], [1., 0., 0.], [0., 1., 0.], [0., 0., 1.]], vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+}
+
 /// The flat unit square [0,1]^2 in the z = 0 plane, nx x ny cells, each split into two triangles
 /// along the same diagonal; (nx+1)(ny+1) vertices, vertex (i, j) at index j (nx+1) + i.
 pub fn grid(nx: usize, ny: usize) -> Mesh {

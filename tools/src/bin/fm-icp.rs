@@ -61,7 +61,7 @@ fn body(a: &Args) -> Result<()> {
     let c = read_fmap_for(&a.c12, &s1, &s2)?;
     let opt = refine::IcpOptions { iters: a.iters, tol: a.tol.unwrap_or(1e-10), tol_always: a.tol.is_some(), adjoint: a.adjoint };
     let prog = Progress::new(TOOL, a.common.quiet);
-    let r = refine::icp(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, opt, &mut |it| prog.update(&format!("iteration {it}")))?;
+    let r = refine::icp(c.as_ref(), &s1, &s2, opt, &mut |it| prog.update(&format!("iteration {it}")))?;
     prog.done();
     a.out.write(&r, &s1, &s2, a.adjoint)
 }

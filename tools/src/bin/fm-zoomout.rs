@@ -54,10 +54,10 @@ fn body(a: &Args) -> Result<()> {
     let (s1, s2) = read_spectra_pair(&a.s1, &a.s2, &a.c12)?;
     // The search index needs only the spectra: built before C12 is read, it overlaps the
     // upstream's work when C12 comes down a pipe.
-    let index = refine::zoomout_index(s1.evecs.as_ref(), s2.evecs.as_ref(), a.k_final);
+    let index = refine::zoomout_index(&s1, &s2, a.k_final);
     let c = read_fmap_for(&a.c12, &s1, &s2)?;
     let prog = Progress::new(TOOL, a.common.quiet);
-    let r = refine::zoomout_indexed(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, a.k_final, a.step, index, &mut |it, k| {
+    let r = refine::zoomout_indexed(c.as_ref(), &s1, &s2, a.k_final, a.step, index, &mut |it, k| {
         prog.update(&format!("iteration {it}, size {k}"))
     })
     .map_err(|e| if e.kind == fmcore::error::ErrorKind::Input { e.context("--k-final") } else { e })?;
