@@ -2,57 +2,15 @@
 //! the problem, exit 1 (2 for usage errors), no output file and no temporary file left behind.
 //! Degenerate-but-usable meshes succeed with one warning line per problem.
 
+mod common;
+
+use common::{assert_only, run_stdin as run, stderr, tmpdir, MESH0, TETRAHEDRON_OFF};
 use fmcore::mesh_io::write_ply;
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::path::Path;
+use std::process::Command;
 
 const LAPLACE: &str = env!("CARGO_BIN_EXE_fm-laplace");
 const EIGS: &str = env!("CARGO_BIN_EXE_fm-eigs");
-const MESH0: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/faust_r/tr_reg_000.off");
-
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fm-bad-input-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(bin: &str, args: &[&str], stdin: Option<&[u8]>) -> Output {
-    let mut child = Command::new(bin)
-        .args(args)
-        .stdin(if stdin.is_some() { Stdio::piped() } else { Stdio::null() })
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let writer = stdin.map(|b| {
-        let mut s = child.stdin.take().unwrap();
-        let b = b.to_vec();
-        std::thread::spawn(move || {
-            let _ = s.write_all(&b); // the tool may exit before reading everything
-        })
-    });
-    let out = child.wait_with_output().unwrap();
-    if let Some(w) = writer {
-        w.join().unwrap();
-    }
-    out
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// Only the input files are in `dir`: no output, no `.tmp` leftovers.
-fn assert_only(dir: &Path, inputs: &[&str]) {
-    let mut names: Vec<String> =
-        std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
-    names.sort();
-    let mut want: Vec<String> = inputs.iter().map(|s| s.to_string()).collect();
-    want.sort();
-    assert_eq!(names, want, "files left in {}", dir.display());
-}
 
 /// Write `content` to `dir/name`, run `fm-laplace FILE -o dir/out.npz`, check the failure.
 fn expect_fail(dir: &Path, name: &str, content: &[u8], code: i32, message: &str) {
@@ -146,7 +104,7 @@ fn missing_file_stdin_and_usage() {
     let o = run(LAPLACE, &[MESH0, "--mass", "lumpy", "-o", out.to_str().unwrap()], None);
     assert_eq!(o.status.code(), Some(2));
     assert_eq!(stderr(&o), "fm-laplace: unknown mass kind 'lumpy' (expected barycentric, voronoi or full)\n");
-    let o = run(LAPLACE, &[], None);
+    let o = run(LAPLACE, [""; 0], None);
     assert_eq!(o.status.code(), Some(2));
     assert_only(&dir, &[]);
 
@@ -214,7 +172,7 @@ fn fm_eigs_bad_input_and_pipe() {
     let out = dir.join("s.npz");
     // k >= n.
     let tiny = dir.join("tet.off");
-    std::fs::write(&tiny, "OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n").unwrap();
+    std::fs::write(&tiny, TETRAHEDRON_OFF).unwrap();
     let o = run(EIGS, &[tiny.to_str().unwrap(), "-k", "4", "-o", out.to_str().unwrap()], None);
     let e = stderr(&o);
     assert_ne!(o.status.code(), Some(0), "{e}");

@@ -1,48 +1,11 @@
 //! End-to-end tests of fm-eval: exact maps give 0, a neighbour shift gives about one edge over
 //! sqrt(area), plots are PNGs, and bad inputs give one-line errors with a non-zero exit.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+
+use common::{grid_off, run_code, tmpdir, write_ints};
 
 const BIN: &str = env!("CARGO_BIN_EXE_fm-eval");
-
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fm-eval-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// A flat (nx x ny) grid of spacing h as an OFF file.
-fn grid_off(dir: &Path, nx: usize, ny: usize, h: f64) -> PathBuf {
-    let mut s = format!("OFF\n{} {} 0\n", nx * ny, 2 * (nx - 1) * (ny - 1));
-    for j in 0..ny {
-        for i in 0..nx {
-            s += &format!("{} {} 0\n", i as f64 * h, j as f64 * h);
-        }
-    }
-    for j in 0..ny - 1 {
-        for i in 0..nx - 1 {
-            let v = j * nx + i;
-            s += &format!("3 {} {} {}\n3 {} {} {}\n", v, v + 1, v + nx + 1, v, v + nx + 1, v + nx);
-        }
-    }
-    let p = dir.join("grid.off");
-    std::fs::write(&p, s).unwrap();
-    p
-}
-
-fn write_txt(dir: &Path, name: &str, vals: &[i64]) -> PathBuf {
-    let p = dir.join(name);
-    let s: String = vals.iter().map(|v| format!("{v}\n")).collect();
-    std::fs::write(&p, s).unwrap();
-    p
-}
-
-fn run(args: &[&str]) -> (i32, String, String) {
-    let o = Command::new(BIN).args(args).output().unwrap();
-    (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
-}
 
 fn json_num(report: &str, key: &str) -> f64 {
     let v: serde_json::Value = serde_json::from_str(report).unwrap();
@@ -50,7 +13,7 @@ fn json_num(report: &str, key: &str) -> f64 {
 }
 
 fn fails_with(args: &[&str], needle: &str) {
-    let (code, out, err) = run(args);
+    let (code, out, err) = run_code(BIN, args);
     assert_ne!(code, 0, "expected failure for {args:?}, got stdout {out}");
     assert!(err.contains(needle), "stderr of {args:?} lacks {needle:?}: {err}");
     assert_eq!(err.trim_end().lines().count(), 1, "error must be one line: {err}");
@@ -67,21 +30,21 @@ fn exact_map_is_zero_in_every_format() {
     let mesh = grid_off(&d, NX, NY, H);
     let n = (NX * NY) as i64;
     let id: Vec<i64> = (0..n).collect();
-    let map = write_txt(&d, "p2p.txt", &id);
+    let map = write_ints(&d, "p2p.txt", &id);
     let (m, p) = (mesh.to_str().unwrap(), map.to_str().unwrap());
     // identity
-    let (code, out, err) = run(&[m, p, "--gt", "identity"]);
+    let (code, out, err) = run_code(BIN, &[m, p, "--gt", "identity"]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(json_num(&out, "mean"), 0.0);
     assert_eq!(json_num(&out, "n_pairs"), n as f64);
     // index file (.map)
-    let gt = write_txt(&d, "gt.map", &id);
-    let (code, out, err) = run(&[m, p, "--gt", gt.to_str().unwrap()]);
+    let gt = write_ints(&d, "gt.map", &id);
+    let (code, out, err) = run_code(BIN, &[m, p, "--gt", gt.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(json_num(&out, "mean"), 0.0);
     // vts pair: 1-based, a few sparse points, repeated
-    let a = write_txt(&d, "a.vts", &[1, 5, 17, 17, 63]);
-    let (code, out, err) = run(&[m, p, "--gt", a.to_str().unwrap(), a.to_str().unwrap()]);
+    let a = write_ints(&d, "a.vts", &[1, 5, 17, 17, 63]);
+    let (code, out, err) = run_code(BIN, &[m, p, "--gt", a.to_str().unwrap(), a.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(json_num(&out, "mean"), 0.0);
     assert_eq!(json_num(&out, "n_pairs"), 5.0);
@@ -94,11 +57,11 @@ fn neighbour_shift_is_edge_over_sqrt_area_and_outputs_written() {
     let mesh = grid_off(&d, NX, NY, H);
     // Each vertex -> its right neighbour (left one on the last column): error = H everywhere.
     let shifted: Vec<i64> = (0..(NX * NY)).map(|i| if i % NX + 1 < NX { i + 1 } else { i - 1 } as i64).collect();
-    let map = write_txt(&d, "p2p.txt", &shifted);
+    let map = write_ints(&d, "p2p.txt", &shifted);
     let rep = d.join("r.json");
     let pv = d.join("e.npy");
     let png = d.join("c.png");
-    let (code, _, err) = run(&[
+    let (code, _, err) = run_code(BIN, &[
         mesh.to_str().unwrap(),
         map.to_str().unwrap(),
         "--gt",
@@ -125,7 +88,7 @@ fn neighbour_shift_is_edge_over_sqrt_area_and_outputs_written() {
     assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG\r\n\x1a\n"));
     // Plot mode over two reports.
     let png2 = d.join("two.png");
-    let (code, _, err) = run(&["--plot", png2.to_str().unwrap(), rep.to_str().unwrap(), rep.to_str().unwrap()]);
+    let (code, _, err) = run_code(BIN, &["--plot", png2.to_str().unwrap(), rep.to_str().unwrap(), rep.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert!(std::fs::read(&png2).unwrap().len() > 1000);
 }
@@ -138,8 +101,8 @@ fn far_map_matches_euclidean_distances_on_a_flat_grid() {
     let mesh = grid_off(&d, nx, ny, h);
     let n = nx * ny;
     let refl: Vec<i64> = (0..n as i64).rev().collect();
-    let map = write_txt(&d, "p2p.txt", &refl);
-    let (code, out, err) = run(&[mesh.to_str().unwrap(), map.to_str().unwrap(), "--gt", "identity", "--batch", "50"]);
+    let map = write_ints(&d, "p2p.txt", &refl);
+    let (code, out, err) = run_code(BIN, &[mesh.to_str().unwrap(), map.to_str().unwrap(), "--gt", "identity", "--batch", "50"]);
     assert_eq!(code, 0, "{err}");
     let sqrt_area = (((nx - 1) as f64 * h) * ((ny - 1) as f64 * h)).sqrt();
     let mut want = 0.0;
@@ -160,33 +123,33 @@ fn bad_inputs_fail_with_one_line() {
     let m = mesh.to_str().unwrap();
     let n = (NX * NY) as i64;
     let id: Vec<i64> = (0..n).collect();
-    let map = write_txt(&d, "p2p.txt", &id);
+    let map = write_ints(&d, "p2p.txt", &id);
     let p = map.to_str().unwrap();
     // Ground truth of the wrong length.
-    let short = write_txt(&d, "short.txt", &id[..10]);
+    let short = write_ints(&d, "short.txt", &id[..10]);
     fails_with(&[m, p, "--gt", short.to_str().unwrap()], "ground truth has 10 entries but the map has 63");
     // Out of range.
     let mut oob = id.clone();
     oob[4] = n;
-    let oob = write_txt(&d, "oob.txt", &oob);
+    let oob = write_ints(&d, "oob.txt", &oob);
     fails_with(&[m, p, "--gt", oob.to_str().unwrap()], "ground truth entry 4 is 63, out of range");
     // vts: unparsable, 0 (not 1-based), out of range, different lengths.
-    let good = write_txt(&d, "good.vts", &[1, 2, 3]);
+    let good = write_ints(&d, "good.vts", &[1, 2, 3]);
     let g = good.to_str().unwrap();
     let junk = d.join("junk.vts");
     std::fs::write(&junk, "1\n2\nthree\n").unwrap();
     fails_with(&[m, p, "--gt", g, junk.to_str().unwrap()], "junk.vts: line 3: 'three' is not an integer");
-    let zero = write_txt(&d, "zero.vts", &[1, 0, 3]);
+    let zero = write_ints(&d, "zero.vts", &[1, 0, 3]);
     fails_with(&[m, p, "--gt", zero.to_str().unwrap(), g], "line 2: index 0 is not 1-based");
-    let big = write_txt(&d, "big.vts", &[1, 2, 64]);
+    let big = write_ints(&d, "big.vts", &[1, 2, 64]);
     fails_with(&[m, p, "--gt", big.to_str().unwrap(), g], "first .vts line 3: index 64 out of range for mesh 1 with 63 vertices");
     fails_with(&[m, p, "--gt", g, big.to_str().unwrap()], "second .vts line 3: index 64 out of range for the map with 63 entries");
-    let two = write_txt(&d, "two.vts", &[1, 2]);
+    let two = write_ints(&d, "two.vts", &[1, 2]);
     fails_with(&[m, p, "--gt", g, two.to_str().unwrap()], "different lengths");
     // Mesh that does not match the map: map values beyond mesh 1, identity with different sizes.
-    let far = write_txt(&d, "far.txt", &[0, 1, 100]);
+    let far = write_ints(&d, "far.txt", &[0, 1, 100]);
     fails_with(&[m, far.to_str().unwrap(), "--gt", "identity"], "map entry 2 is 100, out of range for mesh 1 with 63 vertices");
-    let few = write_txt(&d, "few.txt", &[0, 1, 2]);
+    let few = write_ints(&d, "few.txt", &[0, 1, 2]);
     fails_with(&[m, few.to_str().unwrap(), "--gt", "identity"], "mesh 1 has 63 vertices, the map has 3 entries");
     // Unreadable files, usage errors.
     fails_with(&[m, "/nonexistent/p.npy", "--gt", "identity"], "cannot read");

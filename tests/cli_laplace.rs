@@ -3,35 +3,24 @@
 //! give the same matrices, cotangent weights are scale-invariant and M scales by s^2, and the
 //! --check report.
 
+mod common;
+
+use common::{load_mesh, run, run_stdin, stderr, tmpdir, MESH0, MESH1};
 use fmcore::formats::laplacian_from_npz;
 use fmcore::laplacian::{row_sums, Mass};
-use fmcore::mesh_io::{read_mesh, write_obj, write_off, write_ply};
+use fmcore::mesh_io::{write_obj, write_off, write_ply};
 use fmcore::Mesh;
 use faer::sparse::SparseColMat;
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 
 const BIN: &str = env!("CARGO_BIN_EXE_fm-laplace");
-const MESH0: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/faust_r/tr_reg_000.off");
-const MESH1: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/faust_r/tr_reg_001.off");
 
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fm-laplace-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn load(path: &str) -> Mesh {
-    read_mesh(&std::fs::read(path).unwrap(), path).unwrap()
-}
-
+/// Run fm-laplace, require success without warnings; its stdout.
 fn run_ok(args: &[&str]) -> Vec<u8> {
-    let out = Command::new(BIN).args(args).output().unwrap();
-    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
-    assert!(out.stderr.is_empty(), "no warnings expected: {}", String::from_utf8_lossy(&out.stderr));
+    let out = run(BIN, args);
+    assert!(out.status.success(), "{args:?}: {}", stderr(&out));
+    assert!(out.stderr.is_empty(), "no warnings expected: {}", stderr(&out));
     out.stdout
 }
 
@@ -86,7 +75,7 @@ fn check_archive(bytes: Vec<u8>, mesh: &Mesh, full: bool) -> (HashMap<(usize, us
 #[test]
 fn three_mass_kinds_to_file_and_pipe() {
     let dir = tmpdir("kinds");
-    let mesh = load(MESH0);
+    let mesh = load_mesh(MESH0);
     for kind in ["barycentric", "voronoi", "full"] {
         let out = dir.join(format!("{kind}.npz"));
         run_ok(&[MESH0, "--mass", kind, "-o", out.to_str().unwrap()]);
@@ -117,7 +106,7 @@ fn three_mass_kinds_to_file_and_pipe() {
 #[test]
 fn same_result_from_off_obj_ply_and_stdin() {
     let dir = tmpdir("formats");
-    let mesh = load(MESH1);
+    let mesh = load_mesh(MESH1);
     let reference = check_archive(run_ok(&[MESH1]), &mesh, false);
     let files: [(&str, Vec<u8>); 3] =
         [("m.OBJ", write_obj(&mesh)), ("m.ply", write_ply(&mesh, None)), ("m.off", write_off(&mesh))];
@@ -126,11 +115,7 @@ fn same_result_from_off_obj_ply_and_stdin() {
         std::fs::write(&p, &bytes).unwrap();
         assert_eq!(check_archive(run_ok(&[p.to_str().unwrap()]), &mesh, false), reference, "{name}");
         // The same bytes on stdin (format sniffed).
-        let mut child = Command::new(BIN).arg("-").stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-        let mut sin = child.stdin.take().unwrap();
-        let writer = std::thread::spawn(move || sin.write_all(&bytes).unwrap());
-        let out = child.wait_with_output().unwrap();
-        writer.join().unwrap();
+        let out = run_stdin(BIN, ["-"], Some(&bytes));
         assert!(out.status.success(), "{name} on stdin: {}", String::from_utf8_lossy(&out.stderr));
         assert_eq!(check_archive(out.stdout, &mesh, false), reference, "{name} on stdin");
     }
@@ -139,7 +124,7 @@ fn same_result_from_off_obj_ply_and_stdin() {
 #[test]
 fn cotangents_are_scale_invariant_and_mass_scales_by_s_squared() {
     let dir = tmpdir("scale");
-    let mesh = load(MESH0);
+    let mesh = load_mesh(MESH0);
     let s = 3.7;
     let big = mesh.scaled(s);
     let p: PathBuf = dir.join("big.off");
@@ -168,7 +153,7 @@ fn check_report_as_json() {
     assert_eq!(r["closed"], true);
     assert_eq!(r["connected_components"], 1);
     assert_eq!(r["boundary_loops"], 0);
-    let area = load(MESH0).total_area();
+    let area = load_mesh(MESH0).total_area();
     assert!((r["total_area"].as_f64().unwrap() - area).abs() < 1e-12);
     // An open square (two triangles) with a duplicate face and an isolated vertex.
     let dir = tmpdir("check");

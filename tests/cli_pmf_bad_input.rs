@@ -5,20 +5,21 @@ use fmcore::array_io::{npy_f64, npy_i64, read_npy_f64, read_npy_i64};
 use fmcore::mesh_io::write_off;
 use fmcore::primitives::{icosphere, two_spheres};
 use std::path::PathBuf;
-use std::process::Command;
+
+mod common;
+
+use common::{run, tmpdir, triangle_off_with_face_index, TempDir};
 
 const PMF: &str = env!("CARGO_BIN_EXE_fm-pmf");
 const GEO: &str = env!("CARGO_BIN_EXE_fm-geodesic");
 
 struct Case {
-    d: PathBuf,
+    d: TempDir,
 }
 
 impl Case {
     fn new(name: &str) -> Case {
-        let d = std::env::temp_dir().join(format!("fm_pmf_bad_{name}_{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
+        let d = tmpdir(name);
         let s2 = icosphere(2); // 162 vertices
         std::fs::write(d.join("a.off"), write_off(&s2)).unwrap();
         std::fs::write(d.join("b.off"), write_off(&icosphere(1))).unwrap(); // 42 vertices
@@ -35,12 +36,12 @@ impl Case {
         let id84: Vec<i64> = (0..84).collect();
         std::fs::write(d.join("id84.npy"), npy_i64(&[84], &id84)).unwrap();
         std::fs::write(d.join("float.npy"), npy_f64(&[162], &vec![0.5; 162])).unwrap();
-        std::fs::write(d.join("bad.off"), "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n").unwrap();
+        std::fs::write(d.join("bad.off"), triangle_off_with_face_index(9)).unwrap();
         std::fs::write(d.join("src_oob.npy"), npy_i64(&[2], &[0, 162])).unwrap();
         Case { d }
     }
     fn p(&self, f: &str) -> String {
-        self.d.join(f).to_string_lossy().into_owned()
+        self.d.p(f)
     }
     /// Run, expect failure with `code` and a one-line stderr containing every `needle`; the
     /// output file must not exist.
@@ -49,7 +50,7 @@ impl Case {
         let _ = std::fs::remove_file(&out);
         let mut a: Vec<String> = args.iter().map(|s| if s.ends_with(".off") || s.ends_with(".npy") { self.p(s) } else { s.to_string() }).collect();
         a.extend(["-o".into(), out.clone()]);
-        let r = Command::new(bin).args(&a).output().unwrap();
+        let r = run(bin, &a);
         let err = String::from_utf8_lossy(&r.stderr);
         assert_eq!(r.status.code(), Some(code), "{args:?}: {err}");
         if !err.starts_with("error:") {
@@ -61,12 +62,6 @@ impl Case {
             assert!(err.contains(n), "{args:?}: '{n}' not in: {err}");
         }
         assert!(!PathBuf::from(&out).exists(), "{args:?}: output left behind");
-    }
-}
-
-impl Drop for Case {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.d);
     }
 }
 
@@ -107,7 +102,7 @@ fn good_inputs() {
     let c = Case::new("good");
     // PMF from the identity on a sphere stays a permutation; the report says full mode.
     let (out, rep) = (c.p("o.npy"), c.p("r.json"));
-    let r = Command::new(PMF).args([&c.p("a.off"), &c.p("a.off"), &c.p("id.npy"), "-o", &out, "--report", &rep]).output().unwrap();
+    let r = run(PMF, [&c.p("a.off"), &c.p("a.off"), &c.p("id.npy"), "-o", &out, "--report", &rep]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let p = read_npy_i64(&std::fs::read(&out).unwrap()).unwrap().data;
     let mut s = p.clone();
@@ -117,15 +112,12 @@ fn good_inputs() {
     assert_eq!(j["mode"], "full");
     assert_eq!(j["bijective"], true);
     // Samples mode on unequal meshes: a map of the right length and range.
-    let r = Command::new(PMF)
-        .args([&c.p("b.off"), &c.p("a.off"), &c.p("id.npy"), "-o", &out, "--report", &rep])
-        .output()
-        .unwrap();
+    let r = run(PMF, [&c.p("b.off"), &c.p("a.off"), &c.p("id.npy"), "-o", &out, "--report", &rep]);
     // id.npy has values up to 161 but b.off has 42 vertices: must fail cleanly...
     assert_eq!(r.status.code(), Some(1));
     let m: Vec<i64> = (0..162).map(|i| i % 42).collect();
     std::fs::write(c.p("m.npy"), npy_i64(&[162], &m)).unwrap();
-    let r = Command::new(PMF).args([&c.p("b.off"), &c.p("a.off"), &c.p("m.npy"), "-o", &out, "--report", &rep]).output().unwrap();
+    let r = run(PMF, [&c.p("b.off"), &c.p("a.off"), &c.p("m.npy"), "-o", &out, "--report", &rep]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let p = read_npy_i64(&std::fs::read(&out).unwrap()).unwrap().data;
     assert_eq!(p.len(), 162);
@@ -134,7 +126,7 @@ fn good_inputs() {
     assert_eq!(j["mode"], "samples");
     assert_eq!(j["points"], 42);
     // Geodesics on two spheres: +inf across components, shape (n, s).
-    let r = Command::new(GEO).args([&c.p("two.off"), "--all", "--quiet", "-o", &out]).output().unwrap();
+    let r = run(GEO, [&c.p("two.off"), "--all", "--quiet", "-o", &out]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let d = read_npy_f64(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(d.shape, vec![84, 84]);

@@ -4,10 +4,10 @@
 use faer::Mat;
 use fmcore::array_io::{npy_f64, npy_i64};
 use fmcore::formats::Spectrum;
-use std::path::PathBuf;
-use std::process::Command;
 
 mod common;
+
+use common::{eye, run_in, tmpdir, tool_name, TempDir};
 
 const P2P: &str = env!("CARGO_BIN_EXE_fm-p2p");
 const ICP: &str = env!("CARGO_BIN_EXE_fm-icp");
@@ -20,19 +20,13 @@ fn spectrum(n: usize, k: usize) -> Vec<u8> {
     Spectrum { evals: (0..k).map(|j| j as f64).collect(), evecs, mass: vec![1.0 / n as f64; n], mesh: None }.to_npz().unwrap()
 }
 
-fn eye(k: usize) -> Vec<f64> {
-    (0..k * k).map(|i| if i % (k + 1) == 0 { 1.0 } else { 0.0 }).collect()
-}
-
 struct Case {
-    d: PathBuf,
+    d: TempDir,
 }
 
 impl Case {
     fn new(name: &str) -> Case {
-        let d = std::env::temp_dir().join(format!("fm_refine_bad_{name}_{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
+        let d = tmpdir(name);
         std::fs::write(d.join("s1.npz"), spectrum(30, 8)).unwrap();
         std::fs::write(d.join("s2.npz"), spectrum(30, 8)).unwrap();
         std::fs::write(d.join("s3.npz"), spectrum(25, 8)).unwrap();
@@ -55,13 +49,13 @@ impl Case {
     }
 
     fn run(&self, bin: &str, args: &[&str]) -> std::process::Output {
-        Command::new(bin).current_dir(&self.d).args(args).output().unwrap()
+        run_in(&self.d, bin, args)
     }
 
     fn fails(&self, bin: &str, args: &[&str], code: i32, want: &str, outputs: &[&str]) {
         let out = self.run(bin, args);
         let err = String::from_utf8_lossy(&out.stderr);
-        let tool = std::path::Path::new(bin).file_name().unwrap().to_string_lossy().into_owned();
+        let tool = tool_name(bin);
         assert_eq!(out.status.code(), Some(code), "{tool} {args:?}: stderr {err}");
         if code == 1 {
             common::assert_one_line_error(&err, &tool);

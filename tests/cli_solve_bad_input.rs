@@ -4,53 +4,31 @@
 use faer::Mat;
 use fmcore::array_io::{npy_f64, npy_mat};
 use fmcore::formats::Spectrum;
-use fmcore::Mesh;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
+
+mod common;
+
+use common::{grid_mesh, run, stderr, tmpdir, TempDir, TRIANGLE_OFF};
 
 const SOLVE: &str = env!("CARGO_BIN_EXE_fm-solve");
 const DESCR: &str = env!("CARGO_BIN_EXE_fm-descriptors");
 
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fm_solve_bad_{}_{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 /// A 4x3 grid mesh (12 vertices) and a fake spectrum of 6 pairs on it (M-orthonormality does not
 /// matter for these checks).
 fn spectrum(nx: usize, ny: usize, k: usize, shift: f64) -> Spectrum {
-    let mut v = Vec::new();
-    for j in 0..ny {
-        for i in 0..nx {
-            v.push([i as f64, j as f64 * 1.1, 0.1 * ((i * j) as f64 + shift).sin()]);
-        }
-    }
-    let mut f = Vec::new();
-    for j in 0..ny - 1 {
-        for i in 0..nx - 1 {
-            let a = j * nx + i;
-            f.push([a, a + 1, a + nx + 1]);
-            f.push([a, a + nx + 1, a + nx]);
-        }
-    }
+    let mesh = grid_mesh(nx, ny, |i, j| [i as f64, j as f64 * 1.1, 0.1 * ((i * j) as f64 + shift).sin()]);
     let n = nx * ny;
     let evecs = Mat::from_fn(n, k, |i, c| if c == 0 { 0.3 } else { ((i * (c + 1)) as f64 * 0.7 + shift).sin() });
     Spectrum {
         evals: (0..k).map(|c| c as f64 * 0.5 + if c > 0 { shift } else { 0.0 }).collect(),
         evecs,
         mass: vec![0.5; n],
-        mesh: Some(Mesh::new(v, f)),
+        mesh: Some(mesh),
     }
 }
 
-fn write(p: &Path, bytes: &[u8]) {
-    std::fs::write(p, bytes).unwrap();
-}
-
 struct Setup {
-    dir: PathBuf,
+    dir: TempDir,
 }
 
 impl Setup {
@@ -58,22 +36,22 @@ impl Setup {
         let dir = tmpdir(name);
         let s1 = spectrum(4, 3, 6, 0.0);
         let s2 = spectrum(4, 3, 6, 0.2);
-        write(&dir.join("s1.npz"), &s1.to_npz().unwrap());
-        write(&dir.join("s2.npz"), &s2.to_npz().unwrap());
+        dir.write("s1.npz", s1.to_npz().unwrap());
+        dir.write("s2.npz", s2.to_npz().unwrap());
         let d = |s: f64| Mat::from_fn(12, 4, |i, j| ((i + 2 * j) as f64 * 0.37 + s).cos() + 1.5);
-        write(&dir.join("d1.npy"), &npy_mat(d(0.0).as_ref()));
-        write(&dir.join("d2.npy"), &npy_mat(d(0.1).as_ref()));
+        dir.write("d1.npy", npy_mat(d(0.0).as_ref()));
+        dir.write("d2.npy", npy_mat(d(0.1).as_ref()));
         Setup { dir }
     }
     fn p(&self, name: &str) -> String {
-        self.dir.join(name).to_string_lossy().into_owned()
+        self.dir.p(name)
     }
 }
 
 /// Run, expect failure with a one-line message containing every `needles`, and no output.
 fn fails(bin: &str, args: &[String], out: &str, needles: &[&str]) {
-    let r = Command::new(bin).args(args).output().unwrap();
-    let err = String::from_utf8_lossy(&r.stderr);
+    let r = run(bin, args);
+    let err = stderr(&r);
     assert!(!r.status.success(), "{args:?} should fail");
     assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
     for n in needles {
@@ -103,7 +81,7 @@ fn base(s: &Setup, extra: &[&str]) -> Vec<String> {
 fn baseline_runs() {
     let s = Setup::new("ok");
     for extra in [&["--w-orient", "0"][..], &[][..], &["--w-dcomm", "0", "--w-orient", "0"][..]] {
-        let r = Command::new(SOLVE).args(base(&s, extra)).output().unwrap();
+        let r = run(SOLVE, base(&s, extra));
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let c = std::fs::read(s.p("C.npy")).unwrap();
         let a = fmcore::array_io::read_npy_f64(&c).unwrap();
@@ -111,7 +89,7 @@ fn baseline_runs() {
         assert!(a.data.iter().all(|v| v.is_finite()));
     }
     let out = s.p("D.npy");
-    let r = Command::new(DESCR).args([s.p("s1.npz"), "-n".into(), "5".into(), "-o".into(), out.clone()]).output().unwrap();
+    let r = run(DESCR, [s.p("s1.npz"), "-n".into(), "5".into(), "-o".into(), out.clone()]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert_eq!(fmcore::array_io::read_npy_f64(&std::fs::read(&out).unwrap()).unwrap().shape, vec![12, 5]);
 }
@@ -121,12 +99,12 @@ fn solve_bad_inputs() {
     let s = Setup::new("solve");
     let out = s.p("C.npy");
     // Descriptor rows not matching the vertex count.
-    write(&s.dir.join("d_short.npy"), &npy_mat(Mat::from_fn(9, 4, |i, j| (i + j) as f64).as_ref()));
+    s.dir.write("d_short.npy", npy_mat(Mat::from_fn(9, 4, |i, j| (i + j) as f64).as_ref()));
     let mut a = base(&s, &[]);
     a[5] = s.p("d_short.npy");
     fails(SOLVE, &a, &out, &["d_short.npy", "9 descriptor rows", "12 vertices"]);
     // Column counts differ.
-    write(&s.dir.join("d_cols.npy"), &npy_mat(Mat::from_fn(12, 3, |i, j| (i + j) as f64).as_ref()));
+    s.dir.write("d_cols.npy", npy_mat(Mat::from_fn(12, 3, |i, j| (i + j) as f64).as_ref()));
     let mut a = base(&s, &[]);
     a[5] = s.p("d_cols.npy");
     fails(SOLVE, &a, &out, &["d_cols.npy", "3 descriptor columns"]);
@@ -137,38 +115,38 @@ fn solve_bad_inputs() {
     // NaN in the descriptors and in a spectrum.
     let mut dn = Mat::from_fn(12, 4, |i, j| (i + j) as f64);
     dn[(3, 2)] = f64::NAN;
-    write(&s.dir.join("d_nan.npy"), &npy_mat(dn.as_ref()));
+    s.dir.write("d_nan.npy", npy_mat(dn.as_ref()));
     let mut a = base(&s, &[]);
     a[3] = s.p("d_nan.npy");
     fails(SOLVE, &a, &out, &["d_nan.npy", "non-finite"]);
     let mut sp = spectrum(4, 3, 6, 0.0);
     sp.evals[2] = f64::NAN;
-    write(&s.dir.join("s_nan.npz"), &sp.to_npz().unwrap());
+    s.dir.write("s_nan.npz", sp.to_npz().unwrap());
     let mut a = base(&s, &[]);
     a[1] = s.p("s_nan.npz");
     fails(SOLVE, &a, &out, &["s_nan.npz", "non-finite"]);
     // Landmarks out of range, and lists of unequal length.
-    write(&s.dir.join("l1.txt"), b"0\n99\n3\n");
-    write(&s.dir.join("l2.txt"), b"0\n5\n3\n");
-    write(&s.dir.join("l3.txt"), b"0\n5\n");
+    s.dir.write("l1.txt", b"0\n99\n3\n");
+    s.dir.write("l2.txt", b"0\n5\n3\n");
+    s.dir.write("l3.txt", b"0\n5\n");
     let lm = |x: &str, y: &str| base(&s, &["--landmarks1", &s.p(x), "--landmarks2", &s.p(y), "--lm-n", "4"]);
     fails(SOLVE, &lm("l1.txt", "l2.txt"), &out, &["l1.txt", "landmark 1 = 99 out of range"]);
     fails(SOLVE, &lm("l2.txt", "l3.txt"), &out, &["l3.txt", "2 landmarks", "has 3"]);
     // An initial C of the wrong shape.
-    write(&s.dir.join("c0.npy"), &npy_mat(Mat::<f64>::zeros(3, 3).as_ref()));
+    s.dir.write("c0.npy", npy_mat(Mat::<f64>::zeros(3, 3).as_ref()));
     fails(SOLVE, &base(&s, &["--init-map", &s.p("c0.npy")]), &out, &["c0.npy", "3x3", "5x5"]);
     // Orientation term without meshes.
     let mut nm = spectrum(4, 3, 6, 0.0);
     nm.mesh = None;
-    write(&s.dir.join("s_nomesh.npz"), &nm.to_npz().unwrap());
+    s.dir.write("s_nomesh.npz", nm.to_npz().unwrap());
     let mut a = base(&s, &["--w-orient", "1"]);
     a[0] = s.p("s_nomesh.npz");
     fails(SOLVE, &a, &out, &["s_nomesh.npz", "--w-orient needs both meshes"]);
     // A mesh override with the wrong vertex count.
-    write(&s.dir.join("m.off"), b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n");
+    s.dir.write("m.off", TRIANGLE_OFF);
     fails(SOLVE, &base(&s, &["--mesh1", &s.p("m.off")]), &out, &["m.off", "3 vertices"]);
     // Not a spectrum at all.
-    write(&s.dir.join("junk.npz"), b"hello");
+    s.dir.write("junk.npz", b"hello");
     let mut a = base(&s, &[]);
     a[1] = s.p("junk.npz");
     fails(SOLVE, &a, &out, &["junk.npz"]);
@@ -184,13 +162,13 @@ fn descriptors_bad_inputs() {
         v
     };
     fails(DESCR, &args(&["--k", "7"]), &out, &["s1.npz", "--k 7", "only 6"]);
-    write(&s.dir.join("lm.txt"), b"1 12\n");
+    s.dir.write("lm.txt", b"1 12\n");
     fails(DESCR, &args(&["--landmarks", &s.p("lm.txt")]), &out, &["lm.txt", "landmark 1 = 12 out of range"]);
-    write(&s.dir.join("seg.txt"), b"0 1 0 1\n");
+    s.dir.write("seg.txt", b"0 1 0 1\n");
     fails(DESCR, &args(&["--segments", &s.p("seg.txt")]), &out, &["seg.txt", "4 labels", "12 vertices"]);
     let mut sp = spectrum(4, 3, 6, 0.0);
     sp.mass[0] = f64::NAN;
-    write(&s.dir.join("s_nan.npz"), &sp.to_npz().unwrap());
+    s.dir.write("s_nan.npz", sp.to_npz().unwrap());
     let mut a = args(&[]);
     a[0] = s.p("s_nan.npz");
     fails(DESCR, &a, &out, &["s_nan.npz", "non-finite"]);

@@ -5,19 +5,13 @@ use faer::Mat;
 use fmcore::array_io::{npy_f64, npy_i64};
 use fmcore::formats::Spectrum;
 use fmcore::Mesh;
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 mod common;
 
-const BIN: &str = env!("CARGO_BIN_EXE_fm-transfer");
+use common::{run_in, stderr, tmpdir, TempDir, TRIANGLE_OFF};
 
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fm_transfer_bad_{name}_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+const BIN: &str = env!("CARGO_BIN_EXE_fm-transfer");
 
 /// A 4-vertex square (two triangles) with a 3-vector "spectrum" (values need not be a real
 /// eigenbasis for input validation).
@@ -36,12 +30,12 @@ fn spectrum(with_mesh: bool, nan: bool) -> Vec<u8> {
 }
 
 struct Case {
-    d: PathBuf,
+    d: TempDir,
 }
 
 impl Case {
     fn new(name: &str) -> Case {
-        let d = dir(name);
+        let d = tmpdir(name);
         std::fs::write(d.join("s1.npz"), spectrum(true, false)).unwrap();
         std::fs::write(d.join("s2.npz"), spectrum(true, false)).unwrap();
         std::fs::write(d.join("bare.npz"), spectrum(false, false)).unwrap();
@@ -53,17 +47,17 @@ impl Case {
         Case { d }
     }
     fn p(&self, f: &str) -> String {
-        self.d.join(f).to_string_lossy().into_owned()
+        self.d.p(f)
     }
     fn write(&self, f: &str, bytes: &[u8]) {
-        std::fs::write(self.d.join(f), bytes).unwrap();
+        self.d.write(f, bytes);
     }
     /// Run with arguments (file names are resolved in the case folder when they exist or are
     /// outputs); expect failure with `code`, a one-line message containing `want`, and none of
     /// `outputs` created.
     fn fails(&self, args: &[&str], code: i32, want: &str, outputs: &[&str]) {
-        let out = Command::new(BIN).current_dir(&self.d).args(args).output().unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
+        let out = run_in(&self.d, BIN, args);
+        let err = stderr(&out);
         assert_eq!(out.status.code(), Some(code), "args {args:?}: stderr {err}");
         common::assert_one_line_error(&err, "fm-transfer");
         assert!(err.contains(want), "args {args:?}: expected '{want}' in: {err}");
@@ -71,14 +65,8 @@ impl Case {
         common::assert_nothing_left(&self.d, outputs);
     }
     fn ok(&self, args: &[&str]) {
-        let out = Command::new(BIN).current_dir(&self.d).args(args).output().unwrap();
-        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
-    }
-}
-
-impl Drop for Case {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.d);
+        let out = run_in(&self.d, BIN, args);
+        assert!(out.status.success(), "{args:?}: {}", stderr(&out));
     }
 }
 
@@ -115,7 +103,7 @@ fn shape_and_length_mismatches() {
     c.fails(&["--compose", "C.npy", "C34.npy", "-o", "o.npy"], 1, "the second must have 3 columns, but it is 3x4", &["o.npy"]);
     c.fails(&["--compose-p2p", "p.npy", "p9.npy", "-o", "o.npy"], 1, "p9.npy: cannot compose: the second map sends vertex 1 to 9, but the first map has only 4 entries", &["o.npy"]);
     // The colour mesh does not match the spectrum.
-    c.write("tri.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n");
+    c.write("tri.off", TRIANGLE_OFF.as_bytes());
     c.fails(&["s1.npz", "s2.npz", "--fmap", "C.npy", "--colors-out", "o.ply", "--mesh2", "tri.off"], 1, "tri.off: the mesh has 3 vertices but s2.npz has 4", &["o.ply"]);
 }
 
