@@ -11,19 +11,10 @@ import numpy as np
 import pytest
 from scipy.sparse import coo_matrix, csgraph
 
-from conftest import DATA, run, tool
+from conftest import DATA, load_off, run, tool
 
 FR = DATA / "faust_r"
 A, B = "tr_reg_000", "tr_reg_001"
-
-
-def load_off(p):
-    tok = open(p).read().split()
-    assert tok[0] == "OFF"
-    nv, nf = int(tok[1]), int(tok[2])
-    v = np.array(tok[4:4 + 3 * nv], float).reshape(nv, 3)
-    f = np.array(tok[4 + 3 * nv:4 + 3 * nv + 4 * nf], int).reshape(nf, 4)[:, 1:]
-    return v, f
 
 
 @pytest.fixture(scope="module")

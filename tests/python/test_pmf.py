@@ -14,21 +14,12 @@ import numpy as np
 import pytest
 from scipy.sparse import coo_matrix, csgraph
 
-from conftest import DATA, ROOT, SHARED, needs_shared, run, tool
+from conftest import DATA, ROOT, SHARED, load_off, needs_shared, run, tool
 
 sys.path.insert(0, str(ROOT / "scripts"))
 from pmf_noisy_map import noisy_map  # noqa: E402
 
 F6890 = SHARED / "faust_6890"
-
-
-def load_off(p):
-    tok = open(p).read().split()
-    assert tok[0] == "OFF"
-    nv, nf = int(tok[1]), int(tok[2])
-    v = np.array(tok[4:4 + 3 * nv], float).reshape(nv, 3)
-    f = np.array(tok[4 + 3 * nv:4 + 3 * nv + 4 * nf], int).reshape(nf, 4)[:, 1:]
-    return v, f
 
 
 def area(v, f):
