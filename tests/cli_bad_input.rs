@@ -5,7 +5,7 @@
 mod common;
 
 use common::{assert_only, run_stdin as run, stderr, tmpdir, MESH0, TETRAHEDRON_OFF};
-use fmcore::mesh_io::write_ply;
+use fmcore::io::mesh::write_ply;
 use std::path::Path;
 use std::process::Command;
 
@@ -56,7 +56,7 @@ fn malformed_meshes() {
     expect_fail(&dir, "header.off", b"OFX\n3 1 0\n", 1, "line 1: not an OFF file (header is 'OFX'");
 
     // Binary PLY cut in the middle of the faces.
-    let mesh = fmcore::mesh_io::read_mesh(off.as_bytes(), "a.off").unwrap();
+    let mesh = fmcore::io::mesh::read_mesh(off.as_bytes(), "a.off").unwrap();
     let ply = write_ply(&mesh, None);
     expect_fail(&dir, "trunc.ply", &ply[..ply.len() - 1000], 1, "truncated: expected 9994 faces, data ends after 9917");
     expect_fail(&dir, "trunc2.ply", &ply[..ply.len() / 3], 1, "truncated: expected 4999 vertices, data ends after");
@@ -144,7 +144,7 @@ fn degenerate_but_usable_meshes_warn() {
             let want = format!("fm-laplace: warning: {}: {w}", p.display());
             assert!(line.starts_with(&want), "{name}:\n  got  {line}\n  want {want}");
         }
-        let (lap, mesh) = fmcore::formats::laplacian_from_npz(std::fs::read(&out).unwrap()).unwrap();
+        let (lap, mesh) = fmcore::io::formats::laplacian_from_npz(std::fs::read(&out).unwrap()).unwrap();
         let mesh = mesh.unwrap();
         assert_eq!(mesh.n_faces(), if name == "zero_area.off" { 5 } else { 4 }, "{name}");
         let total: f64 = lap.mass.lumped().iter().sum();
@@ -189,7 +189,7 @@ fn fm_eigs_bad_input_and_pipe() {
     let cmd = format!("'{LAPLACE}' '{MESH0}' | '{EIGS}' - -k 20");
     let o = Command::new("sh").arg("-c").arg(&cmd).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    let s = fmcore::formats::Spectrum::from_npz(o.stdout).unwrap();
+    let s = fmcore::Spectrum::from_npz(o.stdout).unwrap();
     assert_eq!((s.n(), s.k()), (4999, 20));
     assert!(s.evals[0].abs() < 1e-8, "first eigenvalue {}", s.evals[0]);
     assert!(s.evals.windows(2).all(|w| w[0] <= w[1]));

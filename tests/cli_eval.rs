@@ -148,7 +148,7 @@ fn bad_inputs_fail_with_one_line() {
     fails_with(&[m, p, "--gt", g, two.to_str().unwrap()], "different lengths");
     // Mesh that does not match the map: map values beyond mesh 1, identity with different sizes.
     let far = write_ints(&d, "far.txt", &[0, 1, 100]);
-    fails_with(&[m, far.to_str().unwrap(), "--gt", "identity"], "map entry 2 is 100, out of range for mesh 1 with 63 vertices");
+    fails_with(&[m, far.to_str().unwrap(), "--gt", "identity"], "point map entry 2 is 100, out of range for shape 1 with 63 vertices");
     let few = write_ints(&d, "few.txt", &[0, 1, 2]);
     fails_with(&[m, few.to_str().unwrap(), "--gt", "identity"], "mesh 1 has 63 vertices, the map has 3 entries");
     // Unreadable files, usage errors.

@@ -6,9 +6,9 @@
 mod common;
 
 use common::{load_mesh, run, run_stdin, stderr, tmpdir, MESH0, MESH1};
-use fmcore::formats::laplacian_from_npz;
-use fmcore::laplacian::{row_sums, Mass};
-use fmcore::mesh_io::{write_obj, write_off, write_ply};
+use fmcore::io::formats::laplacian_from_npz;
+use fmcore::operators::laplacian::{row_sums, Mass};
+use fmcore::io::mesh::{write_obj, write_off, write_ply};
 use fmcore::Mesh;
 use faer::sparse::SparseColMat;
 use std::collections::HashMap;
@@ -87,7 +87,7 @@ fn three_mass_kinds_to_file_and_pipe() {
         assert_eq!(m_file, m_pipe);
         if kind == "barycentric" {
             // pyFM's dia_area_mat: a third of the area of the faces at each vertex.
-            let areas = mesh.face_areas();
+            let areas = fmcore::Geometry::new(&mesh).face_areas().to_vec();
             let mut m = vec![0.0; mesh.n_vertices()];
             for (f, a) in mesh.faces.iter().zip(&areas) {
                 for &v in f {

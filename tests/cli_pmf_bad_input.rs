@@ -1,9 +1,9 @@
 //! fm-pmf and fm-geodesic on bad input: a one-line error naming the file and the problem, exit 1
 //! (2 for usage), no panic, no output file left behind. Plus good-input smoke checks.
 
-use fmcore::array_io::{npy_f64, npy_i64, read_npy_f64, read_npy_i64};
-use fmcore::mesh_io::write_off;
-use fmcore::primitives::{icosphere, two_spheres};
+use fmcore::io::npy::{npy_f64, npy_i64, read_npy_f64, read_npy_i64};
+use fmcore::io::mesh::write_off;
+use fmcore::shape::primitives::{icosphere, two_spheres};
 use std::path::PathBuf;
 
 mod common;
@@ -72,7 +72,7 @@ fn pmf_bad_maps() {
     c.fails(PMF, &["a.off", "a.off", "neg.npy"], 1, &["neg.npy", "map entry 3 is -1"]);
     // Vertex counts that do not fit the map.
     c.fails(PMF, &["a.off", "a.off", "short.npy"], 1, &["short.npy", "has 42 entries", "162 vertices"]);
-    c.fails(PMF, &["b.off", "a.off", "id.npy"], 1, &["id.npy", "out of range (mesh 1 has 42 vertices)"]);
+    c.fails(PMF, &["b.off", "a.off", "id.npy"], 1, &["id.npy", "out of range for shape 1 with 42 vertices"]);
     c.fails(PMF, &["a.off", "a.off", "float.npy"], 1, &["float.npy"]);
     c.fails(PMF, &["a.off", "a.off", "missing.npy"], 1, &["missing.npy", "cannot read"]);
 }

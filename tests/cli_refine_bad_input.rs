@@ -2,8 +2,8 @@
 //! exit 1 (2 for usage), and no output file left behind. Plus a few good-input smoke checks.
 
 use faer::Mat;
-use fmcore::array_io::{npy_f64, npy_i64};
-use fmcore::formats::Spectrum;
+use fmcore::io::npy::{npy_f64, npy_i64};
+use fmcore::Spectrum;
 
 mod common;
 
@@ -93,7 +93,7 @@ fn zoomout_k_above_stored_eigenpairs() {
     c.fails(ZO, &["s1.npz", "s2.npz", "C4.npy", "--k-final", "8", "--step", "0", "-o", "out.npy"], 2, "--step must be at least 1", &["out.npy"]);
     c.fails(ZO, &["s1.npz", "s2.npz", "C4.npy", "--k-final", "8", "-o", "-", "--p2p-out", "-"], 2, "two outputs would go to stdout", &[]);
     c.ok(ZO, &["s1.npz", "s2.npz", "C4.npy", "--k-final", "8", "--step", "3", "-o", "zo.npy", "--p2p-out", "zo_p.npy"]);
-    let z = fmcore::array_io::read_npy_f64(&std::fs::read(c.d.join("zo.npy")).unwrap()).unwrap();
+    let z = fmcore::io::npy::read_npy_f64(&std::fs::read(c.d.join("zo.npy")).unwrap()).unwrap();
     assert_eq!(z.shape, vec![8, 8]);
 }
 
@@ -110,11 +110,11 @@ fn point_maps_are_checked() {
     c.fails(P2P, &["s3.npz", "s2.npz", "C4.npy", "--bijective", "-o", "out.npy"], 2, "--bijective needs shapes with the same number of vertices", &["out.npy"]);
     c.fails(P2P, &["s1.npz", "s2.npz", "C4.npy", "--to-fmap", "--adjoint"], 2, "cannot be used with", &[]);
     c.ok(P2P, &["--to-fmap", "s1.npz", "s2.npz", "p.npy", "--k1", "4", "--k2", "5", "-o", "C.npy"]);
-    let m = fmcore::array_io::read_npy_f64(&std::fs::read(c.d.join("C.npy")).unwrap()).unwrap();
+    let m = fmcore::io::npy::read_npy_f64(&std::fs::read(c.d.join("C.npy")).unwrap()).unwrap();
     assert_eq!(m.shape, vec![5, 4]);
     c.ok(P2P, &["s1.npz", "s2.npz", "C4.npy", "-o", "q.npy"]);
     c.ok(P2P, &["s1.npz", "s2.npz", "C4.npy", "--bijective", "-o", "qb.npy"]);
-    let q = fmcore::array_io::read_npy_i64(&std::fs::read(c.d.join("qb.npy")).unwrap()).unwrap();
+    let q = fmcore::io::npy::read_npy_i64(&std::fs::read(c.d.join("qb.npy")).unwrap()).unwrap();
     let mut v = q.data.clone();
     v.sort();
     assert_eq!(v, (0..30).collect::<Vec<i64>>());
@@ -126,7 +126,7 @@ fn icp_options_are_checked() {
     c.fails(ICP, &["s1.npz", "s2.npz", "C4.npy", "--tol=-1", "-o", "out.npy"], 2, "--tol must be a non-negative number", &["out.npy"]);
     c.fails(ICP, &["s1.npz", "s2.npz", "C4.npy", "--tol", "nan", "-o", "out.npy"], 2, "--tol must be a non-negative number", &["out.npy"]);
     c.ok(ICP, &["s1.npz", "s2.npz", "C4.npy", "--iters", "3", "-o", "icp.npy", "--p2p-out", "icp_p.npy"]);
-    let m = fmcore::array_io::read_npy_f64(&std::fs::read(c.d.join("icp.npy")).unwrap()).unwrap();
+    let m = fmcore::io::npy::read_npy_f64(&std::fs::read(c.d.join("icp.npy")).unwrap()).unwrap();
     assert_eq!(m.shape, vec![4, 4]);
     // Orthogonal: C^T C = I (column-major data in the .npy or not, C^T C is symmetric).
     let cm = m.to_mat("C").unwrap();

@@ -2,8 +2,8 @@
 //! output file left behind. Also a baseline success run on the same small inputs.
 
 use faer::Mat;
-use fmcore::array_io::{npy_f64, npy_mat};
-use fmcore::formats::Spectrum;
+use fmcore::io::npy::{npy_f64, npy_mat};
+use fmcore::Spectrum;
 use std::path::Path;
 
 mod common;
@@ -84,14 +84,14 @@ fn baseline_runs() {
         let r = run(SOLVE, base(&s, extra));
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let c = std::fs::read(s.p("C.npy")).unwrap();
-        let a = fmcore::array_io::read_npy_f64(&c).unwrap();
+        let a = fmcore::io::npy::read_npy_f64(&c).unwrap();
         assert_eq!(a.shape, vec![5, 5]);
         assert!(a.data.iter().all(|v| v.is_finite()));
     }
     let out = s.p("D.npy");
     let r = run(DESCR, [s.p("s1.npz"), "-n".into(), "5".into(), "-o".into(), out.clone()]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    assert_eq!(fmcore::array_io::read_npy_f64(&std::fs::read(&out).unwrap()).unwrap().shape, vec![12, 5]);
+    assert_eq!(fmcore::io::npy::read_npy_f64(&std::fs::read(&out).unwrap()).unwrap().shape, vec![12, 5]);
 }
 
 #[test]

@@ -2,8 +2,8 @@
 //! usage), and no output file left behind.
 
 use faer::Mat;
-use fmcore::array_io::{npy_f64, npy_i64};
-use fmcore::formats::Spectrum;
+use fmcore::io::npy::{npy_f64, npy_i64};
+use fmcore::Spectrum;
 use fmcore::Mesh;
 use std::path::Path;
 
@@ -89,11 +89,11 @@ fn shape_and_length_mismatches() {
     c.write("C52.npy", &npy_f64(&[5, 2], &[0.; 10]));
     c.fails(&["s1.npz", "s2.npz", "--fmap", "C52.npy", "F1.npy", "-o", "o.npy"], 1, "target spectrum has only 3 eigenvectors", &["o.npy"]);
     c.write("p3.npy", &npy_i64(&[3], &[0, 1, 2]));
-    c.fails(&["s1.npz", "s2.npz", "--p2p", "p3.npy", "F1.npy", "-o", "o.npy"], 1, "p3.npy has 3 entries but the target shape has 4 vertices", &["o.npy"]);
+    c.fails(&["s1.npz", "s2.npz", "--p2p", "p3.npy", "F1.npy", "-o", "o.npy"], 1, "p3.npy: point map has 3 entries but shape 2 has 4 vertices", &["o.npy"]);
     c.write("p9.npy", &npy_i64(&[4], &[0, 9, 2, 3]));
-    c.fails(&["s1.npz", "s2.npz", "--p2p", "p9.npy", "F1.npy", "-o", "o.npy"], 1, "p9.npy: entry 1 is 9, out of range for a source shape with 4 vertices", &["o.npy"]);
+    c.fails(&["s1.npz", "s2.npz", "--p2p", "p9.npy", "F1.npy", "-o", "o.npy"], 1, "p9.npy: point map entry 1 is 9, out of range for shape 1 with 4 vertices", &["o.npy"]);
     c.write("pneg.txt", b"0\n-1\n2\n3\n");
-    c.fails(&["s1.npz", "s2.npz", "--p2p", "pneg.txt", "F1.npy", "-o", "o.npy"], 1, "pneg.txt: entry 1 is -1", &["o.npy"]);
+    c.fails(&["s1.npz", "s2.npz", "--p2p", "pneg.txt", "F1.npy", "-o", "o.npy"], 1, "pneg.txt: point map entry 1 is -1", &["o.npy"]);
     c.write("L5.txt", b"0\n1\n1\n2\n2\n");
     c.fails(&["s1.npz", "s2.npz", "--fmap", "C.npy", "--labels", "L5.txt", "-o", "o.npy"], 1, "L5.txt: 5 labels but the source shape s1.npz has 4 vertices", &["o.npy"]);
     c.write("L2d.npy", &npy_i64(&[2, 2], &[0, 1, 1, 2]));
@@ -130,7 +130,7 @@ fn nan_inputs() {
     c.fails(&["--invert", "Cinf.npy", "-o", "o.npy"], 1, "Cinf.npy: array contains a non-finite value", &["o.npy"]);
     c.fails(&["nan.npz", "s2.npz", "--fmap", "C.npy", "F1.npy", "-o", "o.npy"], 1, "nan.npz: evecs contains a non-finite value (NaN)", &["o.npy"]);
     // An archive without 'mass' is no spectrum, in both modes.
-    let mut z = fmcore::array_io::NpzOut::new();
+    let mut z = fmcore::io::npy::NpzOut::new();
     z.add("evals", npy_f64(&[1], &[0.0]));
     z.add("evecs", npy_f64(&[4, 1], &[0.5; 4]));
     c.write("nomass.npz", &z.to_bytes().unwrap());

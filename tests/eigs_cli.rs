@@ -9,12 +9,12 @@ const EIGS: &str = env!("CARGO_BIN_EXE_fm-eigs");
 #[test]
 fn sphere_spectrum_through_a_pipe() {
     let d = tmpdir("pipe");
-    let mesh = fmcore::primitives::icosphere(3); // 642 vertices
+    let mesh = fmcore::shape::primitives::icosphere(3); // 642 vertices
     let off = d.join("s.off");
     write_mesh_off(&off, &mesh);
     let out = run_stdin(EIGS, ["-", "-k", "16", "-q"], Some(&std::fs::read(&off).unwrap()));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let spec = fmcore::formats::Spectrum::from_npz(out.stdout).unwrap();
+    let spec = fmcore::Spectrum::from_npz(out.stdout).unwrap();
     assert_eq!(spec.k(), 16);
     assert_eq!(spec.n(), 642);
     assert!(spec.evals[0].abs() < 1e-9);
@@ -27,7 +27,7 @@ fn sphere_spectrum_through_a_pipe() {
     // Same result written to a file.
     let o = d.join("s.npz");
     run_ok(EIGS, [off.to_str().unwrap(), "-k", "16", "-o", o.to_str().unwrap()]);
-    let s2 = fmcore::formats::Spectrum::from_npz(std::fs::read(&o).unwrap()).unwrap();
+    let s2 = fmcore::Spectrum::from_npz(std::fs::read(&o).unwrap()).unwrap();
     assert_eq!(s2.evals, spec.evals);
     // --check measures the result and reports it on stderr (same output file contents).
     let out = run(EIGS, [off.to_str().unwrap(), "-k", "16", "--check", "-o", o.to_str().unwrap()]);
@@ -50,7 +50,7 @@ fn fails_with(args: &[&str], code: i32, msg: &str) {
 fn bad_inputs() {
     let d = tmpdir("bad");
     let off = d.join("s.off");
-    write_mesh_off(&off, &fmcore::primitives::icosphere(1)); // 42 vertices
+    write_mesh_off(&off, &fmcore::shape::primitives::icosphere(1)); // 42 vertices
     let o = d.join("o.npz");
     let (offs, os) = (off.to_str().unwrap(), o.to_str().unwrap());
     fails_with(&[offs, "-k", "42", "-o", os], 1, "k = 42 must be smaller than the number of vertices (42)");

@@ -13,8 +13,8 @@
 mod common;
 
 use common::{rel_diff, run_ok, tmpdir, GOLDEN, MESH0, MESH1};
-use fmcore::array_io::{read_npy_f64, read_npy_i64, Array};
-use fmcore::formats::Spectrum;
+use fmcore::io::npy::{read_npy_f64, read_npy_i64, Array};
+use fmcore::Spectrum;
 use std::path::Path;
 use std::sync::OnceLock;
 

@@ -31,7 +31,7 @@ pub fn data_path(rel: &str) -> PathBuf {
 /// Read and parse a mesh file (panics on error).
 pub fn load_mesh(path: impl AsRef<Path>) -> Mesh {
     let p = path.as_ref();
-    fmcore::mesh_io::read_mesh(&std::fs::read(p).unwrap(), &p.to_string_lossy()).unwrap()
+    fmcore::io::mesh::read_mesh(&std::fs::read(p).unwrap(), &p.to_string_lossy()).unwrap()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -229,7 +229,7 @@ pub fn grid_off(dir: &Path, nx: usize, ny: usize, h: f64) -> PathBuf {
 
 /// Write `mesh` as an OFF file (coordinates round-trip exactly).
 pub fn write_mesh_off(path: &Path, mesh: &Mesh) {
-    std::fs::write(path, fmcore::mesh_io::write_off(mesh)).unwrap();
+    std::fs::write(path, fmcore::io::mesh::write_off(mesh)).unwrap();
 }
 
 /// Write integers one a line (a text point map, labels, a .vts file).
