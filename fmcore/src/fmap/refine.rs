@@ -153,7 +153,7 @@ pub fn zoomout_indexed(
     }
     let mut cur = c12.to_owned();
     let mut it = 0;
-    // Clusters of the final bases serve every iteration (see knn_clustered).
+    // Clusters of the final bases serve every iteration (see knn::clustered).
     let mut prev: Option<Vec<usize>> = None;
     while cur.nrows().max(cur.ncols()) < k_final {
         let (c2, c1) = cur.shape();
@@ -236,7 +236,7 @@ mod tests {
         // fm-zoomout clusters the first k_final columns of both bases before it reads C12. With a
         // non-square C12 the loop then uses fewer columns of one basis than the index holds; the
         // maps must still be exactly those of the brute-force search (no index) and of zoomout().
-        let n = 3000; // above knn_clustered::MIN_POINTS, so an index is really built
+        let n = 3000; // above knn::clustered::MIN_POINTS, so an index is really built
         let (phi1, m1) = crate::fmap::convert::tests_support::toy_basis(n, 24, 7);
         let (phi2, m2) = crate::fmap::convert::tests_support::toy_basis(n, 24, 8);
         let (s1, s2) = (spectrum(phi1, m1), spectrum(phi2, m2));

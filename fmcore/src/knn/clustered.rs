@@ -896,7 +896,7 @@ mod bench {
     use super::*;
 
     /// Timings on the demo pair (run `make demo` first):
-    /// `cargo test --release -p fmcore --lib knn_clustered::bench -- --ignored --nocapture`.
+    /// `cargo test --release -p fmcore --lib knn::clustered::bench -- --ignored --nocapture`.
     /// For profiling: 40 searches at k = 100 with one index.
     #[test]
     #[ignore]

@@ -239,7 +239,7 @@ mod tests {
     use crate::shape::primitives::tetrahedron as tetra;
 
     fn square() -> Mesh {
-        Mesh::new(vec![[0., 0., 0.], [1., 0., 0.], [1., 1., 0.], [0., 1., 0.]], vec![[0, 1, 2], [0, 2, 3]])
+        crate::shape::primitives::grid(1, 1)
     }
 
     #[test]

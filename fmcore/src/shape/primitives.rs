@@ -107,6 +107,75 @@ pub fn grid(nx: usize, ny: usize) -> Mesh {
     Mesh::new(v, f)
 }
 
+/// Flat (nx+1) x (ny+1) grid of the rectangle [0, nx h] x [0, ny h], alternating diagonals
+/// (so the mesh is not biased along one diagonal).
+pub fn grid_alternating(nx: usize, ny: usize, h: f64) -> Mesh {
+    let mut v = Vec::new();
+    for j in 0..=ny {
+        for i in 0..=nx {
+            v.push([i as f64 * h, j as f64 * h, 0.0]);
+        }
+    }
+    let id = |i: usize, j: usize| j * (nx + 1) + i;
+    let mut f = Vec::new();
+    for j in 0..ny {
+        for i in 0..nx {
+            let (a, b, c, d) = (id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
+            if (i + j) % 2 == 0 {
+                f.push([a, b, c]);
+                f.push([a, c, d]);
+            } else {
+                f.push([a, b, d]);
+                f.push([b, c, d]);
+            }
+        }
+    }
+    Mesh::new(v, f)
+}
+
+/// Unit icosphere: icosahedron, `level` times 4:1 subdivided, projected to the sphere.
+pub fn icosphere(level: usize) -> Mesh {
+    let t = (1.0 + 5f64.sqrt()) / 2.0;
+    let mut v: Vec<[f64; 3]> = vec![
+        [-1., t, 0.], [1., t, 0.], [-1., -t, 0.], [1., -t, 0.],
+        [0., -1., t], [0., 1., t], [0., -1., -t], [0., 1., -t],
+        [t, 0., -1.], [t, 0., 1.], [-t, 0., -1.], [-t, 0., 1.],
+    ];
+    let mut f: Vec<[usize; 3]> = vec![
+        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+        [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+        [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+    ];
+    let unit = |p: [f64; 3]| {
+        let l = norm(p);
+        [p[0] / l, p[1] / l, p[2] / l]
+    };
+    for p in v.iter_mut() {
+        *p = unit(*p);
+    }
+    for _ in 0..level {
+        let mut mid = std::collections::HashMap::new();
+        let mut nf = Vec::with_capacity(f.len() * 4);
+        let mut m = |a: usize, b: usize, v: &mut Vec<[f64; 3]>| -> usize {
+            let key = (a.min(b), a.max(b));
+            *mid.entry(key).or_insert_with(|| {
+                let (p, q) = (v[a], v[b]);
+                v.push(unit([(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0, (p[2] + q[2]) / 2.0]));
+                v.len() - 1
+            })
+        };
+        for &[a, b, c] in &f {
+            let ab = m(a, b, &mut v);
+            let bc = m(b, c, &mut v);
+            let ca = m(c, a, &mut v);
+            nf.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+        }
+        f = nf;
+    }
+    Mesh::new(v, f)
+}
+
 /// The union of several meshes as one mesh (vertex indices offset), without any connection.
 pub fn disjoint_union(parts: &[Mesh]) -> Mesh {
     let mut out = Mesh::default();
