@@ -9,8 +9,11 @@
 //!   (descriptor commutativity, course sections 2.4.3 and 3.6).
 //!
 //! Gradients and divergences come from the mesh's cached [`crate::shape::Geometry`].
-//! Functional vector fields (course chapter 6) go into `operators::vector_field`.
+//! * [`vector_field`]: tangent face fields, the derivation operator D_V (hat basis and reduced),
+//!   its flow `exp(t D_V)` as a functional map, the pushforward and the matrix exponential
+//!   (course chapter 6 and section 7.6).
 
 pub mod laplacian;
 pub mod multiplication;
 pub mod orientation;
+pub mod vector_field;
