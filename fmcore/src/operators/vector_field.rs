@@ -420,6 +420,135 @@ pub fn expm_multiply(a: MatRef<'_, f64>, t: f64, b: MatRef<'_, f64>) -> Result<M
     Ok(x)
 }
 
+
+// ---------------------------------------------------------------------------------------------
+// Design (course section 6.3): fields in a basis of gradients and rotated gradients.
+// ---------------------------------------------------------------------------------------------
+
+/// The design basis of `b` fields from the eigenfunctions `phi` (n x K, the constant phi_0 first):
+/// `grad phi_1, n x grad phi_1, grad phi_2, n x grad phi_2, ...`, the first `b` of them (needs
+/// `K >= 1 + ceil(b / 2)`).
+pub fn design_basis(geo: &Geometry<'_>, phi: MatRef<'_, f64>, b: usize) -> Result<Vec<FaceField>> {
+    let need = 1 + b.div_ceil(2);
+    if phi.ncols() < need || b == 0 {
+        return Err(FmError::input(format!("a basis of {b} fields needs {need} eigenfunctions, {} given", phi.ncols())));
+    }
+    let mut out = Vec::with_capacity(b);
+    for i in 1..need {
+        let f: Vec<f64> = phi.col(i).iter().copied().collect();
+        let g = gradient_field(geo, &f)?;
+        let r: FaceField = g.iter().zip(geo.face_normals()).map(|(g, n)| cross(*n, *g)).collect();
+        out.push(g);
+        if out.len() < b {
+            out.push(r);
+        }
+    }
+    Ok(out)
+}
+
+/// What a designed field minimises (`D = D_V(a)` in the reduced basis, `L = diag(evals)`).
+#[derive(Debug, Clone, Copy)]
+pub enum DesignGoal<'a> {
+    /// Killing fields: `||D L - L D||_F^2` (the flow commutes with the Laplacian: an isometry).
+    Killing,
+    /// Symmetric fields for a symmetry map C_S (k x k): `||D C_S - C_S D||_F^2`.
+    Symmetric(MatRef<'a, f64>),
+    /// Antisymmetric fields: `||D C_S + C_S D||_F^2`.
+    Antisymmetric(MatRef<'a, f64>),
+}
+
+/// Designed fields, ascending energy: `energies` (N,), `coeffs` (N x B) in the design basis,
+/// normalised `sum_t A_t |V_t|^2 = 1`, `fields` N face fields.
+pub struct Design {
+    pub energies: Vec<f64>,
+    pub coeffs: Mat<f64>,
+    pub fields: Vec<FaceField>,
+}
+
+/// The `count` fields `V = sum_i a_i B_i` of lowest energy `E(a) = a^T G a` (G the Gram matrix of
+/// the residual operators of the basis fields, for `goal`) under `a^T F a = 1`, F the L2 Gram
+/// matrix of the basis fields: the generalised eigenproblem `G a = E F a`, solved as the
+/// symmetric `F^-1/2 G F^-1/2` (basis directions of F below 1e-12 of its largest dropped).
+/// `phi` (n x k) is the reduced basis of the operators, `evals` its eigenvalues.
+pub fn design_fields(geo: &Geometry<'_>, phi: MatRef<'_, f64>, evals: &[f64], basis: &[FaceField], goal: DesignGoal<'_>, count: usize) -> Result<Design> {
+    use faer::Side;
+    let k = phi.ncols();
+    if evals.len() < k {
+        return Err(FmError::input(format!("{} eigenvalues for a basis of {k}", evals.len())));
+    }
+    if let DesignGoal::Symmetric(c) | DesignGoal::Antisymmetric(c) = goal {
+        if c.nrows() != k || c.ncols() != k {
+            return Err(FmError::input(format!("symmetry map is {} x {} but the basis has {k} functions", c.nrows(), c.ncols())));
+        }
+        check_square_finite(c, "symmetry map")?;
+    }
+    let b = basis.len();
+    let rb = ReducedBasis::new(geo, phi)?;
+    let residuals: Vec<Mat<f64>> = basis
+        .iter()
+        .map(|v| {
+            let d = rb.operator(v)?;
+            Ok(match goal {
+                DesignGoal::Killing => Mat::from_fn(k, k, |p, q| d[(p, q)] * (evals[q] - evals[p])),
+                DesignGoal::Symmetric(c) => &d * c - c * &d,
+                DesignGoal::Antisymmetric(c) => &d * c + c * &d,
+            })
+        })
+        .collect::<Result<_>>()?;
+    let g = Mat::from_fn(b, b, |i, j| {
+        let (x, y) = (&residuals[i], &residuals[j]);
+        let mut s = 0.0;
+        for c in 0..k {
+            s += x.col(c).iter().zip(y.col(c).iter()).map(|(a, b)| a * b).sum::<f64>();
+        }
+        s
+    });
+    let areas = geo.face_areas();
+    let f = Mat::from_fn(b, b, |i, j| basis[i].iter().zip(&basis[j]).zip(areas).map(|((x, y), a)| a * dot(*x, *y)).sum::<f64>());
+    let fe = f.self_adjoint_eigen(Side::Lower).map_err(|e| FmError::numeric(format!("field Gram matrix: {e:?}")))?;
+    let sv = fe.S().column_vector();
+    let smax = (0..b).fold(0.0f64, |m, i| m.max(sv[i]));
+    if !(smax > 0.0) {
+        return Err(FmError::input("the design basis fields are all zero"));
+    }
+    let keep: Vec<usize> = (0..b).filter(|&i| sv[i] > 1e-12 * smax).collect();
+    if count > keep.len() {
+        return Err(FmError::input(format!("{count} fields asked for but the basis spans {} independent fields", keep.len())));
+    }
+    // W = U_keep S^-1/2 (b x r): a = W y turns a^T F a = 1 into |y| = 1.
+    let w = Mat::from_fn(b, keep.len(), |i, j| fe.U()[(i, keep[j])] / sv[keep[j]].sqrt());
+    let h = w.transpose() * &g * &w;
+    let h = Mat::from_fn(h.nrows(), h.ncols(), |i, j| 0.5 * (h[(i, j)] + h[(j, i)]));
+    let he = h.self_adjoint_eigen(Side::Lower).map_err(|e| FmError::numeric(format!("design energy matrix: {e:?}")))?;
+    let ev = he.S().column_vector();
+    let mut order: Vec<usize> = (0..keep.len()).collect();
+    order.sort_by(|&x, &y| ev[x].total_cmp(&ev[y]));
+    let mut coeffs = Mat::<f64>::zeros(count, b);
+    let mut energies = Vec::with_capacity(count);
+    let mut fields = Vec::with_capacity(count);
+    for (r, &o) in order.iter().take(count).enumerate() {
+        let a = &w * he.U().col(o);
+        // Sign: the entry of largest |value| positive (deterministic output).
+        let imax = (0..b).fold(0, |m, i| if a[i].abs() > a[m].abs() { i } else { m });
+        let sg = if a[imax] < 0.0 { -1.0 } else { 1.0 };
+        for i in 0..b {
+            coeffs[(r, i)] = sg * a[i];
+        }
+        energies.push(ev[o].max(0.0));
+        let mut v = vec![[0.0; 3]; geo.mesh().n_faces()];
+        for (i, bi) in basis.iter().enumerate() {
+            let c = coeffs[(r, i)];
+            for (x, y) in v.iter_mut().zip(bi) {
+                for d in 0..3 {
+                    x[d] += c * y[d];
+                }
+            }
+        }
+        fields.push(v);
+    }
+    Ok(Design { energies, coeffs, fields })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -684,5 +813,47 @@ mod tests {
         let p = pushforward(c.as_ref(), d.as_ref()).unwrap();
         let want = &c * &d * c.transpose();
         assert!(fro((&p - &want).as_ref()) < 1e-12);
+    }
+
+    #[test]
+    fn killing_fields_on_the_sphere_are_the_three_rotations() {
+        let (m, phi, _) = sphere_basis(4, 30);
+        let geo = Geometry::new(&m);
+        let lap = laplacian(&m, MassKind::Barycentric).unwrap();
+        let e = laplacian_eigs(&lap, &EigsOptions::new(30), &mut |_| {}).unwrap();
+        let basis = design_basis(&geo, phi.as_ref(), 30).unwrap();
+        let d = design_fields(&geo, phi.subcols(0, 16), &e.evals, &basis, DesignGoal::Killing, 6).unwrap();
+        eprintln!("sphere Killing energies {:?}", d.energies);
+        assert!(d.energies[2] < 1e-3 * d.energies[3], "{:?}", d.energies);
+        // Each is a rotation: V = a x x for some a, i.e. V is tangent and |V + n x grad(a.x)| ~ 0;
+        // check that V is orthogonal to every gradient field of the basis (divergence-free).
+        let areas = geo.face_areas();
+        for v in &d.fields[..3] {
+            for g in basis.iter().step_by(2) {
+                let ip: f64 = v.iter().zip(g).zip(areas).map(|((x, y), a)| a * dot(*x, *y)).sum();
+                let ng: f64 = g.iter().zip(areas).map(|(y, a)| a * dot(*y, *y)).sum::<f64>().sqrt();
+                assert!(ip.abs() < 1e-2 * ng, "{ip} {ng}");
+            }
+        }
+    }
+
+    #[test]
+    fn killing_design_on_a_torus_of_revolution() {
+        // The rotation about the axis is the one Killing field; its L2 part in the span of
+        // gradients and rotated gradients (what the design basis holds) is measured: most of it
+        // is harmonic (dual 1-form r^2 dtheta, whose projection on the harmonic dtheta is the area).
+        let m = crate::shape::primitives::torus(96, 48, 1.0, 0.4);
+        let geo = Geometry::new(&m);
+        let lap = laplacian(&m, MassKind::Barycentric).unwrap();
+        let e = laplacian_eigs(&lap, &EigsOptions::new(40), &mut |_| {}).unwrap();
+        let basis = design_basis(&geo, e.evecs.as_ref(), 60).unwrap();
+        let d = design_fields(&geo, e.evecs.subcols(0, 20), &e.evals, &basis, DesignGoal::Killing, 4).unwrap();
+        eprintln!("torus Killing energies (gradient basis) {:?}", d.energies);
+        // With the rotation field itself added to the basis, exactly one energy is near zero.
+        let mut with_rot = basis.clone();
+        with_rot.push(rotation_field(&geo, [0.0, 0.0, 1.0]).unwrap());
+        let d = design_fields(&geo, e.evecs.subcols(0, 20), &e.evals, &with_rot, DesignGoal::Killing, 4).unwrap();
+        eprintln!("torus Killing energies (basis + rotation) {:?}", d.energies);
+        assert!(d.energies[0] < 1e-3 * d.energies[1], "{:?}", d.energies);
     }
 }

@@ -4,6 +4,7 @@
 //!   l(l+1), multiplicity 2l+1).
 //! - [`grid`]: the flat unit square [0,1]^2 (Neumann eigenvalues pi^2 (m^2 + n^2)).
 //! - [`disjoint_union`] / [`two_spheres`]: disconnected meshes (one zero eigenvalue per component).
+//! - [`torus`]: a torus of revolution about the z axis (one Killing field: the rotation about z).
 //! - [`subdivide`]: split every triangle into s^2 by edge subdivision (same surface, finer mesh).
 
 use crate::shape::mesh::Mesh;
@@ -94,6 +95,32 @@ pub fn grid(nx: usize, ny: usize) -> Mesh {
     let mut f = Vec::with_capacity(2 * nx * ny);
     for j in 0..ny {
         for i in 0..nx {
+            f.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+            f.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+        }
+    }
+    Mesh::new(v, f)
+}
+
+/// A torus of revolution about the z axis, tube centre radius `big_r`, tube radius `r`: vertex
+/// (i, j) at angle u = 2 pi i / nu about the axis and v = 2 pi j / nv about the tube,
+/// `((R + r cos v) cos u, (R + r cos v) sin u, r sin v)`; nu nv vertices, faces oriented outwards.
+pub fn torus(nu: usize, nv: usize, big_r: f64, r: f64) -> Mesh {
+    assert!(nu >= 3 && nv >= 3 && big_r > r && r > 0.0);
+    let tau = 2.0 * std::f64::consts::PI;
+    let mut v = Vec::with_capacity(nu * nv);
+    for i in 0..nu {
+        let u = tau * i as f64 / nu as f64;
+        for j in 0..nv {
+            let w = tau * j as f64 / nv as f64;
+            let rho = big_r + r * w.cos();
+            v.push([rho * u.cos(), rho * u.sin(), r * w.sin()]);
+        }
+    }
+    let id = |i: usize, j: usize| (i % nu) * nv + (j % nv);
+    let mut f = Vec::with_capacity(2 * nu * nv);
+    for i in 0..nu {
+        for j in 0..nv {
             f.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
             f.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
         }
