@@ -166,3 +166,43 @@ fn bad_input() {
     assert!(!out.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+const DESIGN: &str = env!("CARGO_BIN_EXE_fm-vf-design");
+
+/// The `name` entry of an .npz as (shape, values).
+fn npz_entry(p: &Path, name: &str) -> (Vec<usize>, Vec<f64>) {
+    let mut z = fmcore::io::npy::NpzIn::from_bytes(std::fs::read(p).unwrap()).unwrap();
+    let a = z.req_f64(name).unwrap();
+    (a.shape.clone(), a.data.clone())
+}
+
+#[test]
+fn killing_fields_on_the_sphere() {
+    let dir = tmpdir("killing");
+    let mesh = fmcore::shape::primitives::icosphere(4);
+    let off = dir.join("sphere.off");
+    std::fs::write(&off, fmcore::io::mesh::write_off(&mesh)).unwrap();
+    let spec = dir.join("sphere.npz");
+    assert!(Command::new(EIGS).args([s(&off), "-k", "30", "-q", "-o", s(&spec)]).status().unwrap().success());
+    let out = dir.join("k.npz");
+    let o = Command::new(DESIGN).args([s(&spec), "-k", "16", "--basis", "30", "--killing", "4", "-o", s(&out)]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (sh, e) = npz_entry(&out, "energies");
+    assert_eq!(sh, vec![4]);
+    assert!(e[2] < 1e-3 * e[3], "{e:?}");
+    let (sh, _) = npz_entry(&out, "fields");
+    assert_eq!(sh, vec![4, mesh.n_faces(), 3]);
+    let (sh, _) = npz_entry(&out, "coeffs");
+    assert_eq!(sh, vec![4, 30]);
+    // Bad input: too large a basis for the stored spectrum; no mode; a symmetry map of the wrong size.
+    let o = Command::new(DESIGN).args([s(&spec), "--basis", "80", "--killing", "3", "-o", s(&out)]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("sphere.npz"));
+    let o = Command::new(DESIGN).args([s(&spec), "-o", s(&out)]).output().unwrap();
+    assert!(!o.status.success());
+    let c = dir.join("c.npy");
+    std::fs::write(&c, npy_mat(Mat::<f64>::identity(5, 5).as_ref())).unwrap();
+    let o = Command::new(DESIGN).args([s(&spec), "-k", "16", "--basis", "30", "--sym", s(&c), "-o", s(&out)]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("c.npy") && err.trim_end().lines().count() == 1, "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
