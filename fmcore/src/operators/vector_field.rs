@@ -157,7 +157,9 @@ pub fn hat_operator(geo: &Geometry<'_>, v: &[[f64; 3]]) -> Result<SparseColMat<u
 pub struct ReducedBasis<'a, 'g> {
     geo: &'a Geometry<'g>,
     phi: MatRef<'a, f64>,
-    s: Mat<f64>,
+    /// S, column-major m x k.
+    s: Vec<f64>,
+    m: usize,
 }
 
 impl<'a, 'g> ReducedBasis<'a, 'g> {
@@ -173,46 +175,35 @@ impl<'a, 'g> ReducedBasis<'a, 'g> {
         }
         let (m, k) = (mesh.n_faces(), phi.ncols());
         let areas = geo.face_areas();
-        let mut s = Mat::<f64>::zeros(m, k);
+        // Column i of S, one task per column, written in place (column-major m x k).
         use rayon::prelude::*;
-        let cols: Vec<Vec<f64>> = (0..k)
-            .into_par_iter()
-            .map(|i| {
-                let p = phi.col(i);
-                mesh.faces.iter().zip(areas).map(|(f, &a)| a / 3.0 * (p[f[0]] + p[f[1]] + p[f[2]])).collect()
-            })
-            .collect();
-        for (i, c) in cols.iter().enumerate() {
-            for (t, &x) in c.iter().enumerate() {
-                s[(t, i)] = x;
+        let mut s = vec![0.0; m * k];
+        s.par_chunks_mut(m.max(1)).enumerate().for_each(|(i, col)| {
+            let p = phi.col(i);
+            for ((o, f), &a) in col.iter_mut().zip(&mesh.faces).zip(areas) {
+                *o = a / 3.0 * (p[f[0]] + p[f[1]] + p[f[2]]);
             }
-        }
-        Ok(ReducedBasis { geo, phi, s })
+        });
+        Ok(ReducedBasis { geo, phi, s, m })
     }
 
     pub fn k(&self) -> usize {
         self.phi.ncols()
     }
 
-    /// `G[t, j] = <V_t, grad_t phi_j>` (m x k).
-    fn derivatives(&self, v: &[[f64; 3]]) -> Mat<f64> {
+    /// `G[t, j] = <V_t, grad_t phi_j>` (m x k, column-major).
+    fn derivatives(&self, v: &[[f64; 3]]) -> Vec<f64> {
         let mesh = self.geo.mesh();
         let w = corner_derivatives(self.geo, v);
         let (m, k) = (mesh.n_faces(), self.k());
         use rayon::prelude::*;
-        let cols: Vec<Vec<f64>> = (0..k)
-            .into_par_iter()
-            .map(|j| {
-                let p = self.phi.col(j);
-                mesh.faces.iter().zip(&w).map(|(f, w)| w[0] * p[f[0]] + w[1] * p[f[1]] + w[2] * p[f[2]]).collect()
-            })
-            .collect();
-        let mut g = Mat::<f64>::zeros(m, k);
-        for (j, c) in cols.iter().enumerate() {
-            for (t, &x) in c.iter().enumerate() {
-                g[(t, j)] = x;
+        let mut g = vec![0.0; m * k];
+        g.par_chunks_mut(m.max(1)).enumerate().for_each(|(j, col)| {
+            let p = self.phi.col(j);
+            for ((o, f), w) in col.iter_mut().zip(&mesh.faces).zip(&w) {
+                *o = w[0] * p[f[0]] + w[1] * p[f[1]] + w[2] * p[f[2]];
             }
-        }
+        });
         g
     }
 
@@ -220,7 +211,9 @@ impl<'a, 'g> ReducedBasis<'a, 'g> {
     pub fn operator(&self, v: &[[f64; 3]]) -> Result<Mat<f64>> {
         check_field(self.geo.mesh(), v)?;
         let g = self.derivatives(v);
-        Ok(crate::numerics::tall::gemm_tn(self.s.as_ref(), g.as_ref()))
+        let (m, k) = (self.m, self.k());
+        let s = MatRef::from_column_major_slice(&self.s, m, k);
+        Ok(crate::numerics::tall::gemm_tn(s, MatRef::from_column_major_slice(&g, m, k)))
     }
 }
 
