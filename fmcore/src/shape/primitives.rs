@@ -4,6 +4,7 @@
 //!   l(l+1), multiplicity 2l+1).
 //! - [`grid`]: the flat unit square [0,1]^2 (Neumann eigenvalues pi^2 (m^2 + n^2)).
 //! - [`disjoint_union`] / [`two_spheres`]: disconnected meshes (one zero eigenvalue per component).
+//! - [`torus`]: a torus of revolution about the z axis (one Killing field: the rotation about z).
 //! - [`subdivide`]: split every triangle into s^2 by edge subdivision (same surface, finer mesh).
 
 use crate::shape::mesh::Mesh;
@@ -133,45 +134,28 @@ pub fn grid_alternating(nx: usize, ny: usize, h: f64) -> Mesh {
     Mesh::new(v, f)
 }
 
-/// Unit icosphere: icosahedron, `level` times 4:1 subdivided, projected to the sphere.
-pub fn icosphere(level: usize) -> Mesh {
-    let t = (1.0 + 5f64.sqrt()) / 2.0;
-    let mut v: Vec<[f64; 3]> = vec![
-        [-1., t, 0.], [1., t, 0.], [-1., -t, 0.], [1., -t, 0.],
-        [0., -1., t], [0., 1., t], [0., -1., -t], [0., 1., -t],
-        [t, 0., -1.], [t, 0., 1.], [-t, 0., -1.], [-t, 0., 1.],
-    ];
-    let mut f: Vec<[usize; 3]> = vec![
-        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
-        [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
-        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
-        [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
-    ];
-    let unit = |p: [f64; 3]| {
-        let l = norm(p);
-        [p[0] / l, p[1] / l, p[2] / l]
-    };
-    for p in v.iter_mut() {
-        *p = unit(*p);
-    }
-    for _ in 0..level {
-        let mut mid = std::collections::HashMap::new();
-        let mut nf = Vec::with_capacity(f.len() * 4);
-        let mut m = |a: usize, b: usize, v: &mut Vec<[f64; 3]>| -> usize {
-            let key = (a.min(b), a.max(b));
-            *mid.entry(key).or_insert_with(|| {
-                let (p, q) = (v[a], v[b]);
-                v.push(unit([(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0, (p[2] + q[2]) / 2.0]));
-                v.len() - 1
-            })
-        };
-        for &[a, b, c] in &f {
-            let ab = m(a, b, &mut v);
-            let bc = m(b, c, &mut v);
-            let ca = m(c, a, &mut v);
-            nf.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+/// A torus of revolution about the z axis, tube centre radius `big_r`, tube radius `r`: vertex
+/// (i, j) at angle u = 2 pi i / nu about the axis and v = 2 pi j / nv about the tube,
+/// `((R + r cos v) cos u, (R + r cos v) sin u, r sin v)`; nu nv vertices, faces oriented outwards.
+pub fn torus(nu: usize, nv: usize, big_r: f64, r: f64) -> Mesh {
+    assert!(nu >= 3 && nv >= 3 && big_r > r && r > 0.0);
+    let tau = 2.0 * std::f64::consts::PI;
+    let mut v = Vec::with_capacity(nu * nv);
+    for i in 0..nu {
+        let u = tau * i as f64 / nu as f64;
+        for j in 0..nv {
+            let w = tau * j as f64 / nv as f64;
+            let rho = big_r + r * w.cos();
+            v.push([rho * u.cos(), rho * u.sin(), r * w.sin()]);
         }
-        f = nf;
+    }
+    let id = |i: usize, j: usize| (i % nu) * nv + (j % nv);
+    let mut f = Vec::with_capacity(2 * nu * nv);
+    for i in 0..nu {
+        for j in 0..nv {
+            f.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+            f.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+        }
     }
     Mesh::new(v, f)
 }
