@@ -6,6 +6,7 @@
 //!
 //! | folder | concept | course |
 //! |---|---|---|
+//! | [`collection`] | collections of shapes through their maps: shape differences (area, conformal), PCA embedding | 5.1 |
 //! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, refinement | 2, 7 |
 //! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter | 7.3 |
 //! | [`eval`] | geodesic error of a point map against ground truth | 2.5 |
@@ -18,8 +19,7 @@
 //! | [`numerics`] | sparse Cholesky, tall products, the preconditioned CG, scratch buffers, threads | |
 //!
 //! Where the next chapters go: partial maps (course chapter 4) in `fmap::partial`; map
-//! networks and shape differences (5.1-5.2) in a `collection` folder beside `fmap`
-//! (`collection::network`, `collection::shape_difference`); functional vector fields
+//! networks (5.2) in `collection::network` beside [`collection::shape_difference`]; functional vector fields
 //! (chapter 6) in `operators::vector_field`; manifold optimisation (3.2) in a `manifold`
 //! folder used by the solvers; a new energy term is one file in [`fmap::energy`]; a new
 //! descriptor one file in [`spectral::descriptors`].
@@ -28,6 +28,7 @@
 //! functions on shape 1 to shape 2; a point map `p2p_21` gives, for each vertex of shape 2, a
 //! vertex of shape 1. The number of threads is set once, by [`numerics::threads::init`].
 
+pub mod collection;
 pub mod error;
 pub mod eval;
 pub mod fmap;

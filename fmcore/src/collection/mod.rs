@@ -1,0 +1,28 @@
+//! Analysing collections of shapes through their maps (course chapter 5).
+//!
+//! * [`shape_difference`] (course section 5.1, Rustamov et al. 2013, "Map-based exploration of
+//!   intrinsic shape differences and variability"): a functional map `C12` (k2 x k1, pyFM's
+//!   convention: coefficients on shape 1 -> shape 2) turns the inner products of shape 2 into
+//!   operators on the functions of shape 1 (k1 x k1 in shape 1's eigenbasis):
+//!
+//!   - area-based: `D_A = C12^T C12` (pyFM `area_SD`); `<f, D_A g>_1 = <F f, F g>_2` with the L2
+//!     products, so `D_A = s^2 I` when shape 2 is shape 1 scaled by s, and `I` for a local
+//!     isometry (area-preserving map, and `C12` orthonormal);
+//!   - conformal: `D_C = Lambda1^+ C12^T Lambda2 C12` (pyFM `conformal_SD`), the same with the
+//!     Dirichlet (H1 semi-)products, `Lambda` the diagonal of the eigenvalues; `Lambda1^+` is
+//!     numpy's pseudo-inverse (entries with |lambda| <= 1e-15 max|lambda| set to 0), so the row
+//!     of the constant mode vanishes. `D_C = I` (but the constant mode) for a conformal map,
+//!     scaling included;
+//!   - from a point map (pyFM `compute_SD`): "spectral" builds `C12 = Phi2^T M2 Phi1[p2p_21]`
+//!     (k2 = 3 k1 by default) and applies the two formulas; "semican" keeps shape 2 in its hat
+//!     basis, `F = Phi1[p2p_21, :k1]` (n2 x k1): `D_A = F^T M2 F`, `D_C = Lambda1^+ F^T W2 F`
+//!     (`M2` the lumped mass, `W2` the cotangent stiffness of shape 2).
+//!
+//!   A collection against a base shape (Rustamov's exploration): every shape's operators on the
+//!   base's functions, embedded by PCA of the flattened operators, and their Frobenius distances.
+//!
+//! Map networks (course 5.2) go into `collection::network`.
+
+pub mod shape_difference;
+
+pub use shape_difference::{ShapeDifference, SdType};
