@@ -1,6 +1,6 @@
 //! End-to-end tests of fm-shapediff (course 5.1; pyFM's area_SD, conformal_SD, compute_SD):
 //! - scaling: shape 2 = shape 1 scaled by s (spectrum built analytically: evals / s^2, evecs / s,
-//!   mass s^2) with the identity map: D_A = s^2 I and D_C = I but the constant mode, to 1e-8, for
+//!   mass s^2) with the identity map: D_A = s^2 I and D_C = I but the constant mode's row, to 1e-8, for
 //!   both types and for C12 = s I given directly;
 //! - LPS FAUST `faust_all_scale_random` (same faces, scale from the areas) within 2 %, and
 //!   `faust_all_rot_random` (both identities) within 1 %;
@@ -71,12 +71,14 @@ fn npy(dir: &Path, name: &str, m: &Mat<f64>) -> PathBuf {
     p
 }
 
-/// max |D - c I| over the entries (skipping [0, 0] when asked).
-fn dev(d: &Mat<f64>, c: f64, skip00: bool) -> f64 {
+/// max |D - c I| over the entries, skipping row 0 (the constant mode) when asked: there D_C is
+/// pyFM's `pinv(diag(evals1))` row, 1/lambda_0 times round-off unless numpy's cutoff
+/// (1e-15 max |lambda|) zeroes it, so it is not 0 nor 1 in general.
+fn dev(d: &Mat<f64>, c: f64, skip_row0: bool) -> f64 {
     let mut m = 0.0f64;
     for i in 0..d.nrows() {
         for j in 0..d.ncols() {
-            if !(skip00 && i == 0 && j == 0) {
+            if !(skip_row0 && i == 0) {
                 m = m.max((d[(i, j)] - if i == j { c } else { 0.0 }).abs());
             }
         }
@@ -242,7 +244,9 @@ fn bad_inputs_fail_with_one_line() {
     fails_with(&[s(&s1p), s(&s1p), "--p2p", s(&id), "-k", "31", "-o", o], "s1.npz");
     // semican from C12; unknown type; no map.
     fails_with(&[s(&s1p), s(&s1p), s(&c), "--type", "semican", "-o", o], "semican");
-    fails_with(&[s(&s1p), s(&s1p), "--p2p", s(&id), "--type", "both", "-o", o], "both");
+    // (clap's usage error: exit 2, its own multi-line message.)
+    let (code, err) = run(BIN, &[s(&s1p), s(&s1p), "--p2p", s(&id), "--type", "both", "-o", o]);
+    assert!(code == 2 && err.contains("both") && !err.contains("panicked"), "{err}");
     fails_with(&[s(&s1p), s(&s1p), "-o", o], "C12");
     // A missing / broken spectrum.
     fails_with(&[s(&dir.join("nope.npz")), s(&s1p), s(&c), "-o", o], "nope.npz");

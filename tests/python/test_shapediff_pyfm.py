@@ -43,11 +43,23 @@ def ours(d, *args):
     return z["area"], z["conformal"]
 
 
-def close(a, b):
+def close(a, b, rows=slice(None)):
     assert a.shape == b.shape, (a.shape, b.shape)
+    a, b = a[rows], b[rows]
     scale = max(1.0, np.abs(b).max())
     err = np.abs(a - b).max() / scale
     assert err <= 1e-8, f"max deviation {err:.3e} (relative to {scale:.3e})"
+
+
+def close_conformal(a, b):
+    """D_C row by row: rows 1.. to 1e-8 of their largest entry; row 0 (pinv of lambda_0) is 0 on
+    both sides when numpy's cutoff zeroes 1/lambda_0, else 1/lambda_0 times round-off of the
+    products on both sides, compared to 1e-8 of its own largest entry."""
+    close(a, b, slice(1, None))
+    if not b[0].any():
+        assert not a[0].any(), a[0]
+    else:
+        close(a, b, slice(0, 1))
 
 
 def test_from_fmap(pair):
@@ -57,7 +69,7 @@ def test_from_fmap(pair):
     c = np.load(GOLDEN / "C12_50.npy")
     a, co = ours(d, s1, s2, GOLDEN / "C12_50.npy")
     close(a, area_SD(c))
-    close(co, conformal_SD(c, m1.eigenvalues, m2.eigenvalues))
+    close_conformal(co, conformal_SD(c, m1.eigenvalues, m2.eigenvalues))
 
 
 @pytest.mark.parametrize("sd_type", ["spectral", "semican"])
@@ -72,7 +84,7 @@ def test_compute_sd(pair, sd_type):
         args += ["--k2", 90]
     a, co = ours(d, *args)
     close(a, ra)
-    close(co, rc)
+    close_conformal(co, rc)
 
 
 @pytest.mark.parametrize("sd_type", ["spectral", "semican"])
@@ -86,7 +98,7 @@ def test_compute_sd_defaults(pair, sd_type):
     a, co = ours(d, s1, s2, "--p2p", GOLDEN / "p2p_21.npy", "--type", sd_type)
     assert a.shape == (100, 100)
     close(a, ra)
-    close(co, rc)
+    close_conformal(co, rc)
 
 
 def test_speed_against_pyfm(pair, capsys):

@@ -11,8 +11,10 @@
 //!   - conformal: `D_C = Lambda1^+ C12^T Lambda2 C12` (pyFM `conformal_SD`), the same with the
 //!     Dirichlet (H1 semi-)products, `Lambda` the diagonal of the eigenvalues; `Lambda1^+` is
 //!     numpy's pseudo-inverse (entries with |lambda| <= 1e-15 max|lambda| set to 0), so the row
-//!     of the constant mode vanishes. `D_C = I` (but the constant mode) for a conformal map,
-//!     scaling included;
+//!     of the constant mode vanishes when lambda_0 is that small. When it is not (a computed
+//!     lambda_0 ~ 1e-14 against max lambda ~ 10 among few eigenvalues), that row is 1/lambda_0
+//!     times round-off, as in pyFM: read D_C without its row 0. `D_C = I` (but the constant
+//!     mode) for a conformal map, scaling included;
 //!   - from a point map (pyFM `compute_SD`): "spectral" builds `C12 = Phi2^T M2 Phi1[p2p_21]`
 //!     (k2 = 3 k1 by default) and applies the two formulas; "semican" keeps shape 2 in its hat
 //!     basis, `F = Phi1[p2p_21, :k1]` (n2 x k1): `D_A = F^T M2 F`, `D_C = Lambda1^+ F^T W2 F`

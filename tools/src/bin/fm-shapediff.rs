@@ -9,7 +9,7 @@ use fmcore::collection::shape_difference::{self as sd, SdType, ShapeDifference};
 use fmcore::error::{FmError, Result};
 use fmcore::io::npy::{npy_f64, npy_mat, NpzOut};
 use fmcore::Spectrum;
-use fmtools::{check_outputs, display_name, read_index_vec, read_matrix, read_spectra_pair, read_spectrum, warn, CommonArgs, Outputs};
+use fmtools::{check_outputs, display_name, read_index_vec, read_matrix, read_spectrum, read_spectrum_first, warn, CommonArgs, Outputs};
 use std::path::{Path, PathBuf};
 
 const TOOL: &str = "fm-shapediff";
@@ -25,7 +25,8 @@ from C12 (k2 x k1): D_A = C12^T C12 (area_SD), D_C = pinv(Lambda1) C12^T Lambda2
 from a point map (compute_SD): --type spectral: C12 = Phi2^T M2 Phi1[p2p_21] with k2 = 3 k1 (at most \
 what S2 stores), then the formulas above; --type semican: F = Phi1[p2p_21, :k1], D_A = F^T M2 F, \
 D_C = pinv(Lambda1) F^T W2 F (M2 the mass of S2, W2 the cotangent stiffness of its mesh).\n\
-pinv is numpy's (eigenvalues with |lambda| <= 1e-15 max |lambda| give 0: the constant mode's row).\n\
+pinv is numpy's (eigenvalues with |lambda| <= 1e-15 max |lambda| give 0, usually the constant mode's \
+row; when lambda_0 escapes the cutoff, row 0 of D_C is 1/lambda_0 times round-off, as in pyFM: ignore it).\n\
 Collection mode (--collection): every shape j of the list against the base b, from DIR/C_b_j.npy \
 (C12 with shape 1 = the base, as fm-network or fm-solve base j writes them; the base itself, when its \
 file is missing, gets the identity map), then a PCA embedding of the flattened operators and their \
@@ -109,23 +110,33 @@ fn body(a: &Args) -> Result<()> {
         return Err(FmError::usage("give S1.npz S2.npz and C12.npy (or --p2p P21.npy), or --collection SHAPES.txt --maps DIR"));
     };
     let third = a.c12.as_deref().or(a.p2p.as_deref()).ok_or_else(|| FmError::usage("give the map: C12.npy or --p2p P21.npy"))?;
-    let (s1, s2) = read_spectra_pair(p1, p2, third)?;
+    if [p1.as_str(), p2.as_str(), third].iter().filter(|p| **p == "-").count() > 1 {
+        return Err(FmError::usage("only one input can be read from stdin ('-')"));
+    }
+    // Only the eigenpairs used are read (the map first, to know how many).
     let d = if let Some(cp) = &a.c12 {
         if a.sd_type == SdType::Semican {
             return Err(FmError::usage("--type semican needs a point map (--p2p), not C12"));
         }
         let c = read_matrix(cp)?;
+        let (s1, s2) = (spectrum(p1, a.k.unwrap_or(c.ncols()))?, spectrum(p2, a.k2.unwrap_or(c.nrows()))?);
         single_from_fmap(&c, cp, &s1, p1, &s2, p2, a.k, a.k2)?
     } else {
         let pp = a.p2p.as_deref().unwrap();
         let raw = read_index_vec(pp)?;
-        let p = fmcore::PointMap::from_i64(&raw, s1.n(), Some(s2.n())).map_err(|e| e.context(display_name(pp)))?;
+        let s1 = spectrum(p1, a.k.unwrap_or(usize::MAX))?;
         let k1 = a.k.unwrap_or(s1.k());
+        let k2_read = match a.sd_type {
+            SdType::Spectral => a.k2.unwrap_or(3 * k1),
+            SdType::Semican => 1,
+        };
+        let s2 = spectrum(p2, k2_read)?;
+        let p = fmcore::PointMap::from_i64(&raw, s1.n(), Some(s2.n())).map_err(|e| e.context(display_name(pp)))?;
         if k1 > s1.k() {
             return Err(FmError::input(format!("{}: -k {k1} but the spectrum stores {} eigenpairs", display_name(p1), s1.k())));
         }
         if let Some(k2) = a.k2 {
-            if k2 > s2.k() {
+            if k2 > s2.k() && a.sd_type == SdType::Spectral {
                 return Err(FmError::input(format!("{}: --k2 {k2} but the spectrum stores {} eigenpairs", display_name(p2), s2.k())));
             }
         } else if a.sd_type == SdType::Spectral && 3 * k1 > s2.k() {
@@ -154,6 +165,15 @@ fn single_from_fmap(c: &Mat<f64>, cp: &str, s1: &Spectrum, p1: &str, s2: &Spectr
         return Err(FmError::input(format!("{}: the functional map has {k2} rows but the spectrum stores {} eigenpairs", display_name(p2), s2.k())));
     }
     sd::from_fmap(c.as_ref().submatrix(0, 0, k2, k1), &s1.evals, &s2.evals)
+}
+
+/// The first `max_k` eigenpairs of a spectrum (all when fewer are stored); error when empty.
+fn spectrum(path: &str, max_k: usize) -> Result<Spectrum> {
+    let s = read_spectrum_first(path, max_k.max(1))?;
+    if s.n() == 0 || s.k() == 0 {
+        return Err(FmError::input(format!("{}: the spectrum is empty ({} vertices, {} eigenpairs)", display_name(path), s.n(), s.k())));
+    }
+    Ok(s)
 }
 
 fn read_list(path: &str) -> Result<Vec<String>> {
