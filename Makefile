@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build install venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace clean
+.PHONY: all build install venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff clean
 
 all: build
 
@@ -46,6 +46,9 @@ bench-transfer: build venv
 
 bench-laplace: build venv
 	$(PY) scripts/bench_laplace.py
+
+bench-shapediff: build venv
+	$(PY) scripts/bench_shapediff.py
 
 clean:
 	rm -rf out

@@ -4,7 +4,6 @@
 
 use crate::error::{FmError, Result};
 use crate::fmap::convert::p2p_to_fmap;
-use crate::operators::laplacian::cotan_stiffness;
 use crate::shape::Geometry;
 use crate::spectral::Spectrum;
 use faer::linalg::matmul::matmul;
@@ -104,22 +103,93 @@ pub fn semican(p2p_21: &[usize], s1: &Spectrum, k1: usize, mass2: &[f64], w2: &S
     if let Some(&bad) = p2p_21.iter().find(|&&j| j >= s1.n()) {
         return Err(FmError::input(format!("point map entry {bad} out of range for shape 1 with {} vertices", s1.n())));
     }
-    let f = Mat::from_fn(n2, k1, |i, j| phi1[(p2p_21[i], j)]);
-    let mf = Mat::from_fn(n2, k1, |i, j| mass2[i] * f[(i, j)]);
-    // W2 F, column by column (CSC, symmetric: W2 = W2^T, so row i of W2 F is column i of W2 . F).
+    // F, M2 F and W2 F (n2 x k1), column-major, a column per task. W2 is symmetric:
+    // (W2 f)_r = sum over column c of W2 of W2[r, c] f_c.
+    use rayon::prelude::*;
     let (cp, ri, v) = (w2.symbolic().col_ptr(), w2.symbolic().row_idx(), w2.val());
-    let mut wf = Mat::<f64>::zeros(n2, k1);
-    for c in 0..n2 {
-        for p in cp[c]..cp[c + 1] {
-            let (r, w) = (ri[p], v[p]);
-            for j in 0..k1 {
-                wf[(r, j)] += w * f[(c, j)];
+    let f = gather(phi1, p2p_21);
+    let mut mf = vec![0.0; n2 * k1];
+    let mut wf = vec![0.0; n2 * k1];
+    mf.par_chunks_mut(n2.max(1)).zip(wf.par_chunks_mut(n2.max(1))).enumerate().for_each(|(j, (mcol, wcol))| {
+        let fc = &f[j * n2..(j + 1) * n2];
+        for ((o, &a), &m) in mcol.iter_mut().zip(fc).zip(mass2) {
+            *o = a * m;
+        }
+        for (c, &x) in fc.iter().enumerate() {
+            for p in cp[c]..cp[c + 1] {
+                wcol[ri[p]] += v[p] * x;
+            }
+        }
+    });
+    let (f, mf, wf) = (
+        MatRef::from_column_major_slice(&f, n2, k1),
+        MatRef::from_column_major_slice(&mf, n2, k1),
+        MatRef::from_column_major_slice(&wf, n2, k1),
+    );
+    let area = crate::numerics::tall::gemm_tn(f, mf);
+    let conformal = scale_rows(crate::numerics::tall::gemm_tn(f, wf), &pinv_diag(&s1.evals[..k1]));
+    Ok(ShapeDifference { area, conformal })
+}
+
+/// `Phi1[p2p_21, :]` (n2 x k) column-major, a column per task.
+fn gather(phi1: MatRef<'_, f64>, p2p_21: &[usize]) -> Vec<f64> {
+    use rayon::prelude::*;
+    let n2 = p2p_21.len();
+    let mut f = vec![0.0; n2 * phi1.ncols()];
+    f.par_chunks_mut(n2.max(1)).enumerate().for_each(|(j, dst)| {
+        let src = crate::knn::screen::col(phi1, j);
+        for (o, &i) in dst.iter_mut().zip(p2p_21) {
+            *o = src[i];
+        }
+    });
+    f
+}
+
+/// [`semican`] with W2 taken from shape 2's mesh without assembling it: `W2 F = sum over face
+/// corners of w (e_i - e_j)(F_i - F_j)`, w = cot(angle)/2 opposite the edge ij (the same terms,
+/// skipping the same degenerate faces, as `cotan_stiffness`).
+pub fn semican_mesh(p2p_21: &[usize], s1: &Spectrum, k1: usize, mass2: &[f64], mesh2: &crate::shape::mesh::Mesh) -> Result<ShapeDifference> {
+    let phi1 = s1.basis(k1)?;
+    let n2 = p2p_21.len();
+    if mass2.len() != n2 || mesh2.n_vertices() != n2 {
+        return Err(FmError::input(format!(
+            "point map has {n2} entries but shape 2 has mass {} and {} vertices",
+            mass2.len(),
+            mesh2.n_vertices()
+        )));
+    }
+    if let Some(&bad) = p2p_21.iter().find(|&&j| j >= s1.n()) {
+        return Err(FmError::input(format!("point map entry {bad} out of range for shape 1 with {} vertices", s1.n())));
+    }
+    use rayon::prelude::*;
+    let geo = Geometry::new(mesh2);
+    // The (edge, weight) of every face corner.
+    let mut edges: Vec<(usize, usize, f64)> = Vec::with_capacity(3 * mesh2.n_faces());
+    for ((fc, cot), &deg) in mesh2.faces.iter().zip(geo.cotangents()).zip(geo.degenerate()) {
+        if !deg {
+            for k in 0..3 {
+                edges.push((fc[(k + 1) % 3], fc[(k + 2) % 3], 0.5 * cot[k]));
             }
         }
     }
-    let area = crate::numerics::tall::gemm_tn(f.as_ref(), mf.as_ref());
-    let conformal = scale_rows(crate::numerics::tall::gemm_tn(f.as_ref(), wf.as_ref()), &pinv_diag(&s1.evals[..k1]));
-    Ok(ShapeDifference { area, conformal })
+    let f = gather(phi1, p2p_21);
+    let mut mf = vec![0.0; n2 * k1];
+    let mut wf = vec![0.0; n2 * k1];
+    mf.par_chunks_mut(n2.max(1)).zip(wf.par_chunks_mut(n2.max(1))).enumerate().for_each(|(j, (mcol, wcol))| {
+        let fc = &f[j * n2..(j + 1) * n2];
+        for ((o, &a), &m) in mcol.iter_mut().zip(fc).zip(mass2) {
+            *o = a * m;
+        }
+        for &(a, b, cw) in &edges {
+            let d = cw * (fc[a] - fc[b]);
+            wcol[a] += d;
+            wcol[b] -= d;
+        }
+    });
+    let fm = MatRef::from_column_major_slice(&f, n2, k1);
+    let area = crate::numerics::tall::gemm_tn(fm, MatRef::from_column_major_slice(&mf, n2, k1));
+    let ftwf = crate::numerics::tall::gemm_tn(fm, MatRef::from_column_major_slice(&wf, n2, k1));
+    Ok(ShapeDifference { area, conformal: scale_rows(ftwf, &pinv_diag(&s1.evals[..k1])) })
 }
 
 /// pyFM's `compute_SD(mesh1, mesh2, k1, k2, p2p, SD_type)`: k1 defaults to all of shape 1's
@@ -153,8 +223,7 @@ pub fn compute_sd(s1: &Spectrum, s2: &Spectrum, k1: Option<usize>, k2: Option<us
             if p2p.len() != s2.n() {
                 return Err(FmError::input(format!("point map has {} entries but shape 2 has {} vertices", p2p.len(), s2.n())));
             }
-            let w2 = cotan_stiffness(&Geometry::new(mesh));
-            semican(p2p, s1, k1, &s2.mass, &w2)
+            semican_mesh(p2p, s1, k1, &s2.mass, mesh)
         }
     }
 }
@@ -211,7 +280,7 @@ pub fn pca(ops: &[Mat<f64>], dims: usize) -> Result<(Mat<f64>, Vec<f64>)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::operators::laplacian::{laplacian, MassKind};
+    use crate::operators::laplacian::{cotan_stiffness, laplacian, MassKind};
     use crate::shape::mesh::Mesh;
 
     /// A small closed mesh: an icosahedron subdivided once (42 vertices).
@@ -272,6 +341,18 @@ mod tests {
                 assert!(c00.abs() < 1e-8 || (c00 - 1.0).abs() < 1e-6, "{ty:?} D_C[0,0] = {c00}");
             }
         }
+    }
+
+    #[test]
+    fn semican_without_assembly_equals_sparse_w() {
+        let s1 = spectrum(&sphere());
+        let s2 = scaled(&s1, 1.7);
+        let p: Vec<usize> = (0..s1.n()).map(|i| (i * 7 + 3) % s1.n()).collect();
+        let mesh = s2.mesh.as_ref().unwrap();
+        let w2 = cotan_stiffness(&Geometry::new(mesh));
+        let a = semican(&p, &s1, 12, &s2.mass, &w2).unwrap();
+        let b = semican_mesh(&p, &s1, 12, &s2.mass, mesh).unwrap();
+        assert!((&a.area - &b.area).norm_max() < 1e-12 && (&a.conformal - &b.conformal).norm_max() < 1e-10);
     }
 
     #[test]
