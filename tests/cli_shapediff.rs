@@ -197,7 +197,9 @@ fn collection_mode() {
     let lp = dir.join("shapes.txt");
     std::fs::write(&lp, list).unwrap();
     let (out, emb) = (dir.join("sds.npz"), dir.join("e.json"));
-    ok(&["--collection", s(&lp), "--maps", s(&maps), "--base", "0", "-k", "8", "-o", s(&out), "--embed-out", s(&emb)]);
+    let png = dir.join("e.png");
+    ok(&["--collection", s(&lp), "--maps", s(&maps), "--base", "0", "-k", "8", "-o", s(&out), "--embed-out", s(&emb), "--plot", s(&png)]);
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
     let mut z = NpzIn::from_bytes(std::fs::read(&out).unwrap()).unwrap();
     let area = z.f64("area").unwrap().unwrap();
     assert_eq!(area.shape, vec![3, 8, 8]);

@@ -302,3 +302,45 @@ mod tests {
         assert_eq!(&buf[i..i + 3], &WHITE);
     }
 }
+
+/// A scatter plot of 2-D points (e.g. a PCA embedding): equal scales on both axes around the
+/// points' bounding box, a dot per point coloured by `groups[i]` (PALETTE), and its label when
+/// given. `title` on top.
+pub fn scatter(points: &[(f64, f64)], groups: &[usize], labels: &[String], title: &str) -> Result<Vec<u8>> {
+    if points.is_empty() {
+        return Err(FmError::usage("nothing to plot"));
+    }
+    let mut cv = Canvas::new(PLOT_W, PLOT_H);
+    let (left, top, right, bottom) = (60i64, 60i64, PLOT_W as i64 - 60, PLOT_H as i64 - 60);
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in points {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    let span = ((x1 - x0) / (right - left) as f64).max((y1 - y0) / (bottom - top) as f64).max(1e-300) * 1.1;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (mx, my) = ((left + right) as f64 / 2.0, (top + bottom) as f64 / 2.0);
+    let map = |x: f64, y: f64| (mx + (x - cx) / span, my - (y - cy) / span);
+    for (p, q) in [((left, top), (right, top)), ((right, top), (right, bottom)), ((right, bottom), (left, bottom)), ((left, bottom), (left, top))] {
+        cv.line((p.0 as f64, p.1 as f64), (q.0 as f64, q.1 as f64), 2, BLACK);
+    }
+    // Axes through the origin when it is inside.
+    let (ox, oy) = map(0.0, 0.0);
+    if ox > left as f64 && ox < right as f64 {
+        cv.line((ox, top as f64), (ox, bottom as f64), 1, GRID);
+    }
+    if oy > top as f64 && oy < bottom as f64 {
+        cv.line((left as f64, oy), (right as f64, oy), 1, GRID);
+    }
+    cv.text((PLOT_W as i64 - Canvas::text_width(title)) / 2, 18, title, BLACK);
+    cv.text((left + right) / 2 - Canvas::text_width("PC1") / 2, bottom + 16, "PC1", BLACK);
+    cv.text(10, (top + bottom) / 2, "PC2", BLACK);
+    for (i, &(x, y)) in points.iter().enumerate() {
+        let (px, py) = map(x, y);
+        let c = PALETTE[groups.get(i).copied().unwrap_or(0) % PALETTE.len()];
+        cv.rect(px as i64 - 5, py as i64 - 5, px as i64 + 5, py as i64 + 5, c);
+        if let Some(l) = labels.get(i) {
+            cv.text(px as i64 + 8, py as i64 - CHAR_H as i64 / 2, l, BLACK);
+        }
+    }
+    cv.to_png()
+}

@@ -34,7 +34,7 @@ Frobenius distances.",
     after_help = "Examples:\n  \
 fm-shapediff s1.npz s2.npz C12.npy -o sd.npz\n  \
 fm-shapediff s1.npz s2.npz --p2p p2p_21.npy -k 50 --type semican -o sd.npz\n  \
-fm-shapediff --collection shapes.txt --maps maps/ --base 0 -o sds.npz --embed-out embed.json\n\n\
+fm-shapediff --collection shapes.txt --maps maps/ --base 0 -o sds.npz --embed-out embed.json --plot embed.png\n\n\
 Outputs: SD.npz with `area` and `conformal` (k1, k1) float64. Collection: SDS.npz with `area`, \
 `conformal` (N, k1, k1), `pca_area`, `pca_conformal` (N, d) (principal coordinates, largest first), \
 `dist_area`, `dist_conformal` (N, N) Frobenius distances; E.json: shapes, base, k, and per operator \
@@ -75,6 +75,10 @@ struct Args {
     /// Collection mode: the embedding as JSON.
     #[arg(long, value_name = "E.json", requires = "collection")]
     embed_out: Option<String>,
+    /// Collection mode: a PNG scatter plot of the conformal embedding (the first two principal
+    /// coordinates of D_C), each shape labelled by its line number (from 0), the base in orange.
+    #[arg(long, value_name = "PLOT.png", requires = "collection")]
+    plot: Option<String>,
     /// Output .npz (default stdout).
     #[arg(short, long, value_name = "OUT")]
     output: Option<String>,
@@ -96,7 +100,7 @@ fn sd_npz(d: &ShapeDifference) -> Result<Vec<u8>> {
 fn body(a: &Args) -> Result<()> {
     let out = a.output.as_deref();
     let mut outs = vec![out];
-    if let Some(e) = &a.embed_out {
+    for e in [&a.embed_out, &a.plot].into_iter().flatten() {
         outs.push(Some(e.as_str()));
     }
     check_outputs(&outs)?;
@@ -277,6 +281,12 @@ fn collection(a: &Args, list: &str, dir: &str) -> Result<()> {
         o.add_bytes(a.output.as_deref(), z.to_bytes()?)?;
         if let Some(e) = &a.embed_out {
             o.add_json(Some(e), &json)?;
+        }
+        if let Some(p) = &a.plot {
+            let pts: Vec<(f64, f64)> = (0..n).map(|i| (pc[(i, 0)], if pc.ncols() > 1 { pc[(i, 1)] } else { 0.0 })).collect();
+            let groups: Vec<usize> = (0..n).map(|i| usize::from(i == b)).collect();
+            let labels: Vec<String> = (0..n).map(|i| i.to_string()).collect();
+            o.add_bytes(Some(p), fmtools::plot::scatter(&pts, &groups, &labels, "CONFORMAL SHAPE DIFFERENCES, PCA")?)?;
         }
         Ok(())
     })
