@@ -6,6 +6,7 @@
 //!
 //! | folder | concept | course |
 //! |---|---|---|
+//! | [`render`] | pictures: a software rasteriser (orthographic camera, z-buffer, Lambert shading, splats), colour maps, the correspondence figure | 2.6 |
 //! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, refinement | 2, 7 |
 //! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter | 7.3 |
 //! | [`eval`] | geodesic error of a point map against ground truth | 2.5 |
@@ -37,6 +38,7 @@ pub mod knn;
 pub mod matching;
 pub mod numerics;
 pub mod operators;
+pub mod render;
 pub mod shape;
 pub mod spectral;
 

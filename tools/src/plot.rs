@@ -157,16 +157,21 @@ impl Canvas {
         (s.chars().count() * CHAR_W) as i64 - SCALE as i64
     }
     pub fn to_png(&self) -> Result<Vec<u8>> {
-        let mut out = Vec::new();
-        {
-            let mut enc = png::Encoder::new(&mut out, self.w as u32, self.h as u32);
-            enc.set_color(png::ColorType::Rgb);
-            enc.set_depth(png::BitDepth::Eight);
-            let mut wr = enc.write_header().map_err(|e| FmError::output(format!("PNG encoding failed ({e})")))?;
-            wr.write_image_data(&self.px).map_err(|e| FmError::output(format!("PNG encoding failed ({e})")))?;
-        }
-        Ok(out)
+        encode_png(self.w, self.h, &self.px)
     }
+}
+
+/// An 8-bit RGB buffer (rows top to bottom) as PNG bytes.
+pub fn encode_png(w: usize, h: usize, rgb: &[u8]) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, w as u32, h as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc.write_header().map_err(|e| FmError::output(format!("PNG encoding failed ({e})")))?;
+        wr.write_image_data(rgb).map_err(|e| FmError::output(format!("PNG encoding failed ({e})")))?;
+    }
+    Ok(out)
 }
 
 /// One curve: x and y values and its legend label.

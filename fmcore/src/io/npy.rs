@@ -366,6 +366,12 @@ pub fn npy_ndim(bytes: &[u8]) -> Option<usize> {
     npyz::NpyFile::new(Cursor::new(bytes)).ok().map(|f| f.shape().len())
 }
 
+/// Whether a `.npy` buffer holds unsigned 8-bit integers (`|u1`, e.g. colours 0..255); false
+/// when its header does not parse.
+pub fn npy_is_u8(bytes: &[u8]) -> bool {
+    npyz::NpyFile::new(Cursor::new(bytes)).ok().is_some_and(|f| matches!(f.dtype(), npyz::DType::Plain(ref ts) if ts.to_string().ends_with("u1")))
+}
+
 /// Check that every entry of a matrix read from a C-order array is finite; the error names the
 /// first bad one by its flat (C-order) index, as [`crate::error::check_finite`] on the data would.
 pub fn check_finite_mat(m: MatRef<'_, f64>, what: &str) -> Result<()> {
