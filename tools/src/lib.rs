@@ -43,16 +43,84 @@ impl CommonArgs {
 /// one place, before any work), run `body`, and on error print `TOOL: MESSAGE` (one line) and
 /// exit 1 (2 for usage errors). `common` picks the flattened [`CommonArgs`] out of the arguments:
 /// `fn main() { fmtools::main(TOOL, |a: &Args| &a.common, body) }`.
+///
+/// Real pipes and disks: a reader of stdout that closes early (`fm-eigs a.off | head -c 10`)
+/// ends the tool quietly, as the SIGPIPE that kills a C filter would (the tool dies of
+/// SIGPIPE, which a shell reports as status 141), after its temporaries are removed; SIGINT,
+/// SIGTERM and SIGHUP remove the temporaries of [`Outputs`] and then end the tool by that
+/// signal (status 130, 143, 129); see [`cleanup_on_signals`].
 pub fn main<A: clap::Parser>(tool: &str, common: fn(&A) -> &CommonArgs, body: impl FnOnce(&A) -> Result<()>) -> ! {
     let args = A::parse();
+    cleanup_on_signals();
     common(&args).init();
     match body(&args) {
         Ok(()) => std::process::exit(0),
+        Err(e) if e.msg == BROKEN_PIPE => {
+            // The temporaries are gone (the Outputs was dropped); die as a C filter would.
+            let _ = signal_hook::low_level::emulate_default_handler(signal_hook::consts::SIGPIPE);
+            std::process::exit(128 + signal_hook::consts::SIGPIPE)
+        }
         Err(e) => {
             eprintln!("{tool}: {e}");
             std::process::exit(e.exit_code())
         }
     }
+}
+
+/// The message of the error [`Outputs::commit`] returns when the reader of stdout has gone
+/// (EPIPE): [`main`] then ends quietly.
+pub const BROKEN_PIPE: &str = "stdout: the reader closed the pipe";
+
+/// The temporaries of every live [`Outputs`] of the process, for the signal handler. Held while a
+/// temporary is created, renamed or removed, so the handler never misses one.
+static LIVE_TMPS: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Set by the signal handler itself, at delivery: [`Outputs::commit`] renames nothing once a
+/// signal has come, even before the handler's thread has run (it then waits for that thread to
+/// end the process).
+static SIGNALLED: std::sync::OnceLock<std::sync::Arc<std::sync::atomic::AtomicBool>> = std::sync::OnceLock::new();
+
+fn signalled() -> bool {
+    SIGNALLED.get().is_some_and(|f| f.load(Ordering::SeqCst))
+}
+
+/// Wait for the signal thread to end the process (after a signal has come).
+fn wait_for_the_signal_thread() -> ! {
+    loop {
+        std::thread::park();
+    }
+}
+
+fn live_tmps() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    LIVE_TMPS.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// On SIGINT, SIGTERM or SIGHUP: remove the temporaries of the live [`Outputs`] (a target is
+/// never half written in any case: see [`Outputs`]) and end by the same signal (its default
+/// action, so the parent sees the conventional status). A thread waits for the signals
+/// (signal-hook's self-pipe: nothing but a write happens in the handler itself); it keeps the
+/// lock of the temporaries' list until the process is gone, so no new one is created meanwhile.
+/// Called by [`main`]; a second call does nothing.
+pub fn cleanup_on_signals() {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let flag = SIGNALLED.get_or_init(Default::default);
+        for sig in [SIGINT, SIGTERM, SIGHUP] {
+            let _ = signal_hook::flag::register(sig, flag.clone());
+        }
+        let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) else { return };
+        let _ = std::thread::Builder::new().name("fm-signals".into()).spawn(move || {
+            if let Some(sig) = signals.forever().next() {
+                let tmps = live_tmps();
+                for t in tmps.iter() {
+                    let _ = std::fs::remove_file(t);
+                }
+                let _ = signal_hook::low_level::emulate_default_handler(sig);
+                std::process::exit(128 + sig);
+            }
+        });
+    });
 }
 
 /// Print a warning (one line) unless quiet.
@@ -278,11 +346,21 @@ fn parse_text_matrix(bytes: &[u8]) -> Result<fmcore::io::npy::Array<f64>> {
 ///   fsync (as `np.save`): it cost 10-30 ms per output file, more than the work of most tools at
 ///   5k vertices, and only matters for a power loss, where the last output may be lost but is
 ///   never half there.
-/// - Errors: `PATH: cannot write (REASON)` for a file, `stdout: REASON` for stdout (exit 1).
+/// - A target that exists and is not a regular file (`/dev/full`, `/dev/null`, a FIFO) is
+///   written in place by `commit`, after stdout and before the renames (renaming onto it would
+///   replace the device by a file): `-o /dev/full` fails with `/dev/full: cannot write (No space
+///   left on device ...)` and leaves nothing behind.
+/// - The temporaries are also listed for [`cleanup_on_signals`]: SIGINT/SIGTERM/SIGHUP remove
+///   them before the process ends.
+/// - Errors: `PATH: cannot write (REASON)` for a file, `stdout: REASON` for stdout (exit 1); a
+///   reader of stdout that has gone (EPIPE) gives [`BROKEN_PIPE`], which [`main`] ends quietly.
 #[derive(Default)]
 pub struct Outputs {
     /// (target, temporary) of every file output written so far.
     files: Vec<(PathBuf, PathBuf)>,
+    /// Outputs to existing special files (`/dev/full`, `/dev/stderr`, a FIFO): kept in memory and
+    /// written in place by `commit` (a rename would replace the device or FIFO by a file).
+    special: Vec<(PathBuf, Vec<u8>)>,
     stdout: Option<Vec<u8>>,
 }
 
@@ -353,11 +431,26 @@ impl Outputs {
         if path.is_dir() {
             return Err(cannot(&"Is a directory"));
         }
+        if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
+            if self.special.iter().any(|(t, _)| t == path) {
+                return Err(FmError::usage(format!("{}: given for two outputs", path.display())));
+            }
+            let mut buf = Vec::new();
+            fill(&mut buf).map_err(|e| cannot(&e))?;
+            self.special.push((path.to_path_buf(), buf));
+            return Ok(());
+        }
         let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let fname = path.file_name().ok_or_else(|| FmError::output(format!("{}: not a file name", path.display())))?;
         let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
         let tmp = dir.join(format!(".{}.tmp{}.{n}", fname.to_string_lossy(), std::process::id()));
-        let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(|e| cannot(&e))?;
+        let mut f = {
+            // Created and registered under the lock of the signal handler's list.
+            let mut live = live_tmps();
+            let f = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(|e| cannot(&e))?;
+            live.push(tmp.clone());
+            f
+        };
         // Registered before it is filled: a failure below (or a panic) removes it on drop.
         self.files.push((path.to_path_buf(), tmp));
         fill(&mut f).and_then(|_| f.flush()).map_err(|e| cannot(&e))
@@ -367,11 +460,28 @@ impl Outputs {
     pub fn commit(mut self) -> Result<()> {
         if let Some(b) = self.stdout.take() {
             let mut out = std::io::stdout().lock();
-            out.write_all(&b).and_then(|_| out.flush()).map_err(|e| FmError::output(format!("stdout: {e}")))?;
+            out.write_all(&b).and_then(|_| out.flush()).map_err(|e| {
+                if e.kind() == std::io::ErrorKind::BrokenPipe {
+                    FmError::output(BROKEN_PIPE)
+                } else {
+                    FmError::output(format!("stdout: {e}"))
+                }
+            })?;
+        }
+        for (target, bytes) in std::mem::take(&mut self.special) {
+            let cannot = |e: std::io::Error| FmError::output(format!("{}: cannot write ({e})", target.display()));
+            let mut f = std::fs::OpenOptions::new().write(true).open(&target).map_err(cannot)?;
+            f.write_all(&bytes).and_then(|_| f.flush()).map_err(cannot)?;
         }
         while !self.files.is_empty() {
+            let mut live = live_tmps();
+            if signalled() {
+                drop(live);
+                wait_for_the_signal_thread();
+            }
             let (target, tmp) = &self.files[0];
             std::fs::rename(tmp, target).map_err(|e| FmError::output(format!("{}: cannot write ({e})", target.display())))?;
+            live.retain(|t| t != tmp);
             self.files.remove(0);
         }
         Ok(())
@@ -381,8 +491,10 @@ impl Outputs {
 impl Drop for Outputs {
     /// Remove the temporaries not renamed by [`commit`](Outputs::commit).
     fn drop(&mut self) {
+        let mut live = live_tmps();
         for (_, tmp) in &self.files {
             let _ = std::fs::remove_file(tmp);
+            live.retain(|t| t != tmp);
         }
     }
 }
