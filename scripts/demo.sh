@@ -6,7 +6,9 @@
 #   plus fm-solve's default orientation term, W_ORIENT=1; W_ORIENT=0 is pyFM fit's default energy)
 #   -> fm-zoomout (to K_FINAL=100, step 1; --p2p-out writes p2p_21 of the final map, the map
 #   fm-p2p would give, searched with ZoomOut's own index)
-#   -> fm-eval (geodesic error on shape 1 against the .vts ground truth).
+#   -> fm-eval (geodesic error on shape 1 against the .vts ground truth)
+#   -> fm-render --pair (the picture of the map: shape 1 coloured by its coordinates, shape 2
+#   by the colours pulled through p2p_21) into $OUT/pair.png.
 # The two shapes' per-shape chains (laplace, eigs, wks) run side by side, one thread each (as
 # `make -j2` runs them in `make bench`): on 2 cores that beats one shape after the other on two
 # threads. Prints the time of each stage, the wall-clock time of the whole pipeline and the mean
@@ -26,7 +28,7 @@ K_SOLVE=${K_SOLVE:-50}
 K_FINAL=${K_FINAL:-100}
 W_ORIENT=${W_ORIENT:-1}
 
-for t in fm-laplace fm-eigs fm-descriptors fm-solve fm-zoomout fm-eval; do
+for t in fm-laplace fm-eigs fm-descriptors fm-solve fm-zoomout fm-eval fm-render; do
     [ -x "$BIN/$t" ] || { echo "demo: $BIN/$t missing: run 'cargo build --release' first" >&2; exit 1; }
 done
 [ -f "$D/$A.off" ] || { echo "demo: $D/$A.off missing" >&2; exit 1; }
@@ -64,6 +66,7 @@ t1=$EPOCHREALTIME
 echo "$t0 $t1" >"$OUT/pipeline_wall.time"
 run eval pair "$BIN/fm-eval" -q "$D/$A.off" "$OUT/p2p_21.npy" --gt "$D/corres/$A.vts" "$D/corres/$B.vts" \
     --label "fmtools $A<-$B" -o "$OUT/report.json" --plot "$OUT/curve.png"
+run render pair "$BIN/fm-render" -q --pair "$D/$A.off" "$D/$B.off" "$OUT/p2p_21.npy" --size 1000,500 -o "$OUT/pair.png"
 
 python3 - "$OUT" "$K_EIGS" "$N_DESCR" "$K_SOLVE" "$K_FINAL" "$W_ORIENT" <<'PY'
 import glob, json, os, sys
@@ -92,5 +95,6 @@ print(f"  {'pipeline':<13} {wall:8.3f} s   wall clock, laplace .. zoomout and p2
 print(f"  mean geodesic error x100: {100 * rep['mean']:.3f}   (median {100 * rep['median']:.3f})")
 json.dump({"times": t, "pipeline": pipe, "pipeline_wall": wall, "mean": rep["mean"], "median": rep["median"]},
           open(os.path.join(out, "demo.json"), "w"), indent=1)
-print(f"  outputs in {out}/ (report.json, curve.png)")
+print(f"  outputs in {out}/ (report.json, curve.png, pair.png)")
 PY
+echo "  picture of the map: $OUT/pair.png"
