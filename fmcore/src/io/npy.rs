@@ -493,6 +493,12 @@ impl AsRef<[u8]> for SharedBytes {
     }
 }
 
+/// A compressed `.npz` entry may inflate to at most `max(MAX_INFLATE_FLOOR, MAX_INFLATE_RATIO x
+/// its compressed size)` bytes: numeric arrays compress a few times at most, so an entry larger
+/// than 256 MiB that claims more than 64x is refused as a zip bomb before any allocation.
+pub const MAX_INFLATE_FLOOR: u64 = 256 << 20;
+pub const MAX_INFLATE_RATIO: u64 = 64;
+
 /// A `.npz` archive read from memory.
 pub struct NpzIn {
     bytes: SharedBytes,
@@ -539,8 +545,21 @@ impl NpzIn {
             }
             return Ok(Some(std::borrow::Cow::Borrowed(data)));
         }
-        let mut buf = Vec::with_capacity(f.size() as usize);
-        f.read_to_end(&mut buf).map_err(|e| FmError::input(format!("array '{name}': {e}")))?;
+        // A compressed entry: its announced size is checked before anything is allocated (a
+        // zip bomb, or a header that lies), and no more than that size is ever inflated.
+        let (size, csize) = (f.size(), f.compressed_size());
+        if size > MAX_INFLATE_FLOOR.max(csize.saturating_mul(MAX_INFLATE_RATIO)) {
+            return Err(FmError::input(format!(
+                "array '{name}': refused, it would inflate {csize} compressed bytes to {size} \
+                 (more than {MAX_INFLATE_RATIO}x beyond {} MiB: a zip bomb or a corrupt size)",
+                MAX_INFLATE_FLOOR >> 20
+            )));
+        }
+        let mut buf = Vec::with_capacity(size.min(MAX_INFLATE_FLOOR) as usize);
+        (&mut f).take(size + 1).read_to_end(&mut buf).map_err(|e| FmError::input(format!("array '{name}': {e}")))?;
+        if buf.len() as u64 != size {
+            return Err(FmError::input(format!("array '{name}': inflates to {} bytes, the archive announces {size}", buf.len())));
+        }
         Ok(Some(std::borrow::Cow::Owned(buf)))
     }
     pub fn f64(&mut self, name: &str) -> Result<Option<Array<f64>>> {
