@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build install venv demo test test-rust test-python bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace clean
+.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace clean
 
 all: build
 
@@ -28,6 +28,12 @@ test-rust:
 
 test-python:
 	$(PY) -m pytest -q tests/python
+
+# Mutation fuzzing of every parser, FUZZ_SECONDS per target (tests/fuzz_parsers.rs); inputs that
+# panic are added to tests/fuzz/corpus/, which `make test` replays.
+FUZZ_SECONDS ?= 60
+fuzz:
+	FUZZ_SECONDS=$(FUZZ_SECONDS) $(CARGO) test --release --test fuzz_parsers -- --ignored --nocapture fuzz
 
 bench-eigs: build venv
 	$(PY) scripts/bench_eigs.py

@@ -123,7 +123,10 @@ fn le8_body<'a>(bytes: &'a [u8], descr: &str) -> Option<Result<(Vec<usize>, bool
     let shape = npy_shape(&f);
     let fortran = f.order() == npyz::Order::Fortran;
     let start = f.into_inner().position() as usize;
-    let n: usize = shape.iter().product();
+    let n = match shape_entries(&shape) {
+        Ok(n) => n,
+        Err(e) => return Some(Err(e)),
+    };
     let body = &bytes[start..];
     if body.len() < n * 8 {
         return Some(Err(FmError::input(format!(
@@ -154,6 +157,17 @@ fn npy_shape<R: Read>(f: &npyz::NpyFile<R>) -> Vec<usize> {
     f.shape().iter().map(|&s| s as usize).collect()
 }
 
+/// The number of entries of `shape`, refused when it (or its byte size at 8 bytes an entry)
+/// overflows: a header like `(3, 2**63)` would otherwise wrap to a small count that passes the
+/// size checks and then ask for an impossible matrix.
+fn shape_entries(shape: &[usize]) -> Result<usize> {
+    shape
+        .iter()
+        .try_fold(1usize, |n, &d| n.checked_mul(d))
+        .filter(|n| n.checked_mul(8).is_some_and(|b| b <= isize::MAX as usize))
+        .ok_or_else(|| FmError::input(format!("the .npy header announces an impossible shape {shape:?}")))
+}
+
 fn type_str<R: Read>(f: &npyz::NpyFile<R>) -> Result<(char, u64, String)> {
     match f.dtype() {
         npyz::DType::Plain(ts) => {
@@ -177,6 +191,7 @@ fn read_typed<R: Read, T: npyz::Deserialize>(f: npyz::NpyFile<R>) -> Result<Vec<
 
 fn npyfile_f64<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<f64>> {
     let shape = npy_shape(&f);
+    shape_entries(&shape)?;
     let fortran = f.order() == npyz::Order::Fortran;
     let (c, size, descr) = type_str(&f)?;
     let data: Vec<f64> = match (c, size) {
@@ -199,6 +214,7 @@ fn npyfile_f64<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<f64>> {
 
 fn npyfile_i64<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<i64>> {
     let shape = npy_shape(&f);
+    shape_entries(&shape)?;
     let fortran = f.order() == npyz::Order::Fortran;
     let (c, size, descr) = type_str(&f)?;
     let data: Vec<i64> = match (c, size) {
