@@ -7,12 +7,13 @@
 //! | folder | concept | course |
 //! |---|---|---|
 //! | [`collection`] | collections of shapes through their maps: shape differences (area, conformal), PCA embedding | 5.1 |
+//! | [`render`] | pictures: a software rasteriser (orthographic camera, z-buffer, Lambert shading, splats), colour maps, the correspondence figure | 2.6 |
 //! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, refinement | 2, 7 |
 //! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter | 7.3 |
 //! | [`eval`] | geodesic error of a point map against ground truth | 2.5 |
 //! | [`spectral`] | [`Spectrum`], the Laplace-Beltrami eigensolver, descriptors (HKS, WKS, ...) | 2.1-2.3 |
 //! | [`geodesic`] | geodesic distances (heat method), edge graphs and sampling | |
-//! | [`operators`] | operators on a mesh: Laplacian, orientation, multiplication | 2.1, 2.4, 3.6 |
+//! | [`operators`] | operators on a mesh: Laplacian, orientation, multiplication, tangent vector fields and their flows | 2.1, 2.4, 3.6, 6 |
 //! | [`shape`] | [`Mesh`], its cached [`Geometry`], topology, checks, test primitives | |
 //! | [`io`] | meshes (OFF, OBJ, PLY), `.npy`, `.npz`, the Laplacian and spectrum files | |
 //! | [`knn`] | exact nearest neighbours (brute GEMM, kd-tree, cluster-pruned) | |
@@ -38,6 +39,7 @@ pub mod knn;
 pub mod matching;
 pub mod numerics;
 pub mod operators;
+pub mod render;
 pub mod shape;
 pub mod spectral;
 

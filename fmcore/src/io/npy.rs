@@ -123,7 +123,10 @@ fn le8_body<'a>(bytes: &'a [u8], descr: &str) -> Option<Result<(Vec<usize>, bool
     let shape = npy_shape(&f);
     let fortran = f.order() == npyz::Order::Fortran;
     let start = f.into_inner().position() as usize;
-    let n: usize = shape.iter().product();
+    let n = match shape_entries(&shape) {
+        Ok(n) => n,
+        Err(e) => return Some(Err(e)),
+    };
     let body = &bytes[start..];
     if body.len() < n * 8 {
         return Some(Err(FmError::input(format!(
@@ -154,6 +157,17 @@ fn npy_shape<R: Read>(f: &npyz::NpyFile<R>) -> Vec<usize> {
     f.shape().iter().map(|&s| s as usize).collect()
 }
 
+/// The number of entries of `shape`, refused when it (or its byte size at 8 bytes an entry)
+/// overflows: a header like `(3, 2**63)` would otherwise wrap to a small count that passes the
+/// size checks and then ask for an impossible matrix.
+fn shape_entries(shape: &[usize]) -> Result<usize> {
+    shape
+        .iter()
+        .try_fold(1usize, |n, &d| n.checked_mul(d))
+        .filter(|n| n.checked_mul(8).is_some_and(|b| b <= isize::MAX as usize))
+        .ok_or_else(|| FmError::input(format!("the .npy header announces an impossible shape {shape:?}")))
+}
+
 fn type_str<R: Read>(f: &npyz::NpyFile<R>) -> Result<(char, u64, String)> {
     match f.dtype() {
         npyz::DType::Plain(ts) => {
@@ -177,6 +191,7 @@ fn read_typed<R: Read, T: npyz::Deserialize>(f: npyz::NpyFile<R>) -> Result<Vec<
 
 fn npyfile_f64<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<f64>> {
     let shape = npy_shape(&f);
+    shape_entries(&shape)?;
     let fortran = f.order() == npyz::Order::Fortran;
     let (c, size, descr) = type_str(&f)?;
     let data: Vec<f64> = match (c, size) {
@@ -199,6 +214,7 @@ fn npyfile_f64<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<f64>> {
 
 fn npyfile_i64<R: Read>(f: npyz::NpyFile<R>) -> Result<Array<i64>> {
     let shape = npy_shape(&f);
+    shape_entries(&shape)?;
     let fortran = f.order() == npyz::Order::Fortran;
     let (c, size, descr) = type_str(&f)?;
     let data: Vec<i64> = match (c, size) {
@@ -366,6 +382,12 @@ pub fn npy_ndim(bytes: &[u8]) -> Option<usize> {
     npyz::NpyFile::new(Cursor::new(bytes)).ok().map(|f| f.shape().len())
 }
 
+/// Whether a `.npy` buffer holds unsigned 8-bit integers (`|u1`, e.g. colours 0..255); false
+/// when its header does not parse.
+pub fn npy_is_u8(bytes: &[u8]) -> bool {
+    npyz::NpyFile::new(Cursor::new(bytes)).ok().is_some_and(|f| matches!(f.dtype(), npyz::DType::Plain(ref ts) if ts.to_string().ends_with("u1")))
+}
+
 /// Check that every entry of a matrix read from a C-order array is finite; the error names the
 /// first bad one by its flat (C-order) index, as [`crate::error::check_finite`] on the data would.
 pub fn check_finite_mat(m: MatRef<'_, f64>, what: &str) -> Result<()> {
@@ -487,6 +509,12 @@ impl AsRef<[u8]> for SharedBytes {
     }
 }
 
+/// A compressed `.npz` entry may inflate to at most `max(MAX_INFLATE_FLOOR, MAX_INFLATE_RATIO x
+/// its compressed size)` bytes: numeric arrays compress a few times at most, so an entry larger
+/// than 256 MiB that claims more than 64x is refused as a zip bomb before any allocation.
+pub const MAX_INFLATE_FLOOR: u64 = 256 << 20;
+pub const MAX_INFLATE_RATIO: u64 = 64;
+
 /// A `.npz` archive read from memory.
 pub struct NpzIn {
     bytes: SharedBytes,
@@ -533,8 +561,21 @@ impl NpzIn {
             }
             return Ok(Some(std::borrow::Cow::Borrowed(data)));
         }
-        let mut buf = Vec::with_capacity(f.size() as usize);
-        f.read_to_end(&mut buf).map_err(|e| FmError::input(format!("array '{name}': {e}")))?;
+        // A compressed entry: its announced size is checked before anything is allocated (a
+        // zip bomb, or a header that lies), and no more than that size is ever inflated.
+        let (size, csize) = (f.size(), f.compressed_size());
+        if size > MAX_INFLATE_FLOOR.max(csize.saturating_mul(MAX_INFLATE_RATIO)) {
+            return Err(FmError::input(format!(
+                "array '{name}': refused, it would inflate {csize} compressed bytes to {size} \
+                 (more than {MAX_INFLATE_RATIO}x beyond {} MiB: a zip bomb or a corrupt size)",
+                MAX_INFLATE_FLOOR >> 20
+            )));
+        }
+        let mut buf = Vec::with_capacity(size.min(MAX_INFLATE_FLOOR) as usize);
+        (&mut f).take(size + 1).read_to_end(&mut buf).map_err(|e| FmError::input(format!("array '{name}': {e}")))?;
+        if buf.len() as u64 != size {
+            return Err(FmError::input(format!("array '{name}': inflates to {} bytes, the archive announces {size}", buf.len())));
+        }
         Ok(Some(std::borrow::Cow::Owned(buf)))
     }
     pub fn f64(&mut self, name: &str) -> Result<Option<Array<f64>>> {
