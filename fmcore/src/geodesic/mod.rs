@@ -243,7 +243,7 @@ mod tests {
     use super::*;
     use crate::shape::mesh::{cross, sub};
 
-    use crate::shape::primitives::grid_alternating as grid;
+    use crate::shape::primitives::{grid_alternating as grid, icosphere};
 
     #[test]
     fn divergence_is_minus_area_weighted_gradient_transpose() {

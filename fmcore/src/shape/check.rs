@@ -267,7 +267,7 @@ mod tests {
         assert!(!r.closed);
         // Flip one triangle: the diagonal becomes inconsistently oriented.
         let mut m = square();
-        m.faces[1] = [0, 3, 2];
+        m.faces[1] = [0, 2, 3];
         assert_eq!(check_mesh(&m).inconsistently_oriented_edges, 1);
     }
 
