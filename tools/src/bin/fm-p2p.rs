@@ -5,7 +5,8 @@
 use clap::Parser;
 use fmcore::error::{FmError, Result};
 use fmcore::fmap::convert;
-use fmtools::{check_outputs, display_name, read_fmap_for, read_index_vec, read_spectra_pair, CommonArgs, Outputs};
+use fmcore::matching::cpd;
+use fmtools::{check_outputs, display_name, read_fmap_for, read_index_vec, read_spectra_pair, CommonArgs, Outputs, Progress};
 
 const TOOL: &str = "fm-p2p";
 
@@ -18,11 +19,16 @@ const TOOL: &str = "fm-p2p";
 (exact nearest neighbours, ties to the smallest index), as pyFM's FM_to_p2p. --adjoint compares \
 Phi2 C12 with Phi1 instead (pyFM use_adj=True). --bijective solves the linear assignment problem \
 instead (a permutation; needs n1 = n2; O(n^2) memory, meant for a few thousand vertices). \
+--cpd (course 7.4): regularized map recovery by non-rigid Coherent Point Drift: the centroids \
+Phi1 C12^T move coherently onto Phi2 (a Gaussian mixture with a smoothness prior), and each vertex \
+of shape 2 takes its most probable centroid; beta, lambda and the tolerance are in units of the \
+initial spread of the two embeddings (so the defaults do not depend on the shapes' size). \
 --to-fmap: point map -> functional map C12 = Phi2[:, :k2]^T M2 Phi1[p2p_21, :k1] (pyFM's p2p_to_FM with the mass).",
     after_help = "Examples:\n  \
 fm-p2p s1.npz s2.npz C12.npy -o p2p_21.npy\n  \
 fm-solve ... | fm-p2p s1.npz s2.npz - -o p2p_21.npy\n  \
 fm-p2p s1.npz s2.npz C12.npy --bijective -o p2p_21.npy\n  \
+fm-p2p s1.npz s2.npz C12.npy --cpd --beta 2 --lambda 2 -o p2p_21.npy --report cpd.json\n  \
 fm-p2p --to-fmap s1.npz s2.npz p2p_21.npy --k1 30 --k2 30 -o C12.npy\n\n\
 S1/S2 are fm-eigs spectra (.npz: evals, evecs (n, k), mass (n,)). C12 is (k2, k1) .npy or text; \
 p2p_21 is (n2,) int64 .npy (0-based; text also accepted on input): vertex i of shape 2 -> vertex p2p_21[i] of shape 1."
@@ -43,6 +49,30 @@ struct Args {
     /// Exact bijective map by linear assignment (needs n1 = n2).
     #[arg(long, conflicts_with = "to_fmap")]
     bijective: bool,
+    /// Regularized map recovery by Coherent Point Drift (course 7.4) instead of nearest neighbours.
+    #[arg(long, conflicts_with_all = ["to_fmap", "bijective", "adjoint"])]
+    cpd: bool,
+    /// With --cpd: width of the coherence kernel (units of the initial spread).
+    #[arg(long, default_value_t = 2.0, requires = "cpd")]
+    beta: f64,
+    /// With --cpd: weight of the smoothness prior (pycpd's alpha).
+    #[arg(long, default_value_t = 2.0, requires = "cpd")]
+    lambda: f64,
+    /// With --cpd: weight of the uniform outlier component in [0, 1) (overlap prior of partial shapes).
+    #[arg(long, default_value_t = 0.0, requires = "cpd")]
+    w: f64,
+    /// With --cpd: largest number of EM iterations.
+    #[arg(long, default_value_t = 50, requires = "cpd")]
+    iters: usize,
+    /// With --cpd: stop when the variance changes by at most this (units of the initial spread squared).
+    #[arg(long, default_value_t = 1e-6, requires = "cpd")]
+    tol: f64,
+    /// With --cpd: rank of the kernel's Nyström approximation when shape 1 has more than 2000 vertices.
+    #[arg(long, default_value_t = 300, requires = "cpd")]
+    rank: usize,
+    /// With --cpd: write a JSON report (iterations, final variance, kernel rank) here.
+    #[arg(long, value_name = "R.json", requires = "cpd")]
+    report: Option<String>,
     /// Convert a point map p2p_21 into a functional map instead.
     #[arg(long)]
     to_fmap: bool,
@@ -62,7 +92,11 @@ fn main() {
 
 fn body(a: &Args) -> Result<()> {
     let out = a.output.as_deref();
-    check_outputs(&[out])?;
+    let mut outs = vec![out];
+    if let Some(r) = a.report.as_deref() {
+        outs.push(Some(r));
+    }
+    check_outputs(&outs)?;
     let (s1, s2) = read_spectra_pair(&a.s1, &a.s2, &a.input)?;
     if a.to_fmap {
         let k1 = a.k1.unwrap_or(s1.k());
@@ -78,6 +112,21 @@ fn body(a: &Args) -> Result<()> {
         return Outputs::with(|o| o.add_matrix(out, c.as_ref()));
     }
     let c = read_fmap_for(&a.input, &s1, &s2)?;
+    if a.cpd {
+        let params = cpd::CpdParams { beta: a.beta, lambda: a.lambda, w: a.w, iters: a.iters, tol: a.tol, rank: a.rank, ..Default::default() };
+        let prog = Progress::new(TOOL, a.common.quiet);
+        let (p, report) = cpd::cpd_p2p(c.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), &params, &mut |it, s2| {
+            prog.update(&format!("CPD iteration {it}/{}, variance {s2:.3e}", params.iters))
+        })?;
+        prog.done();
+        return Outputs::with(|o| {
+            o.add_index_vec(out, &p)?;
+            if let Some(r) = a.report.as_deref() {
+                o.add_json(Some(r), &report)?;
+            }
+            Ok(())
+        });
+    }
     let p = if a.bijective {
         if s1.n() != s2.n() {
             return Err(FmError::usage(format!(
