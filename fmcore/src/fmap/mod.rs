@@ -9,12 +9,15 @@
 //! * [`energy`]: the terms of the map energy behind one trait, one file each;
 //!   [`solve`]: the driver that weighs and minimises them (course section 2.4).
 //! * [`refine`]: ICP and ZoomOut (course sections 2.6 and 7.2).
+//! * [`flow`]: a point map made continuous by the flow of a vector field on shape 1 that best
+//!   explains C12, `C_T0 exp(D_V) ~ C12` (course section 7.6).
 //!
 //! Partial functional maps (course chapter 4) go into `fmap::partial`.
 
 pub mod algebra;
 pub mod convert;
 pub mod energy;
+pub mod flow;
 pub mod map;
 pub mod refine;
 pub mod solve;

@@ -12,7 +12,10 @@
 //! * [`vector_field`]: tangent face fields, the derivation operator D_V (hat basis and reduced),
 //!   its flow `exp(t D_V)` as a functional map, the pushforward and the matrix exponential
 //!   (course chapter 6 and section 7.6).
+//! * [`advection`]: points on the surface carried along a face field (RK4, walking across faces
+//!   by unfolding; course section 7.6).
 
+pub mod advection;
 pub mod laplacian;
 pub mod multiplication;
 pub mod orientation;
