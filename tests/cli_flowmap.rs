@@ -131,3 +131,44 @@ fn bad_input() {
     check(vec![sp.clone(), sp.clone(), dir.p("missing.npy"), "--init".into(), dir.p("id.npy")], "missing.npy: cannot read");
     check(vec![sp.clone(), sp.clone(), c.clone(), "--init".into(), dir.p("id.npy"), "--basis".into(), "40".into()], "sphere.npz: 16 eigenpairs stored");
 }
+
+const DESCR: &str = env!("CARGO_BIN_EXE_fm-descriptors");
+const SOLVE: &str = env!("CARGO_BIN_EXE_fm-solve");
+const P2P: &str = env!("CARGO_BIN_EXE_fm-p2p");
+const ZOOMOUT: &str = env!("CARGO_BIN_EXE_fm-zoomout");
+const EVAL: &str = env!("CARGO_BIN_EXE_fm-eval");
+
+/// fm-eval's mean geodesic error (/ sqrt(area)) of a map of the bundled FAUST_r pair.
+fn faust_error(map: &str) -> f64 {
+    let gt0 = data_path("faust_r/corres/tr_reg_000.vts");
+    let gt1 = data_path("faust_r/corres/tr_reg_001.vts");
+    let out = run_ok(EVAL, [MESH0, map, "--gt", gt0.to_str().unwrap(), gt1.to_str().unwrap()]);
+    let r: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    r["mean"].as_f64().unwrap()
+}
+
+/// The bundled FAUST_r pair: T0 = the nearest-neighbour map of fm-solve's C12 (k = 50), C12 =
+/// its ZoomOut refinement (k = 100). The flow does not make the map worse.
+#[test]
+fn faust_pair_is_not_made_worse() {
+    let dir = tmpdir("faust");
+    let p = |n: &str| dir.p(n);
+    run_ok(EIGS, [MESH0, "-k", "100", "-q", "-o", &p("s1.npz")]);
+    run_ok(EIGS, [MESH1, "-k", "100", "-q", "-o", &p("s2.npz")]);
+    run_ok(DESCR, [&p("s1.npz"), "--kind", "wks", "-o", &p("d1.npy")]);
+    run_ok(DESCR, [&p("s2.npz"), "--kind", "wks", "-o", &p("d2.npy")]);
+    run_ok(SOLVE, [&p("s1.npz"), &p("s2.npz"), "--descr1", &p("d1.npy"), "--descr2", &p("d2.npy"), "-k", "50", "-o", &p("c50.npy")]);
+    run_ok(P2P, [&p("s1.npz"), &p("s2.npz"), &p("c50.npy"), "-o", &p("t0.npy")]);
+    run_ok(ZOOMOUT, [&p("s1.npz"), &p("s2.npz"), &p("c50.npy"), "--k-final", "100", "-o", &p("c12.npy")]);
+    let t = std::time::Instant::now();
+    run_ok(FLOW, [&p("s1.npz"), &p("s2.npz"), &p("c12.npy"), "--init", &p("t0.npy"), "-o", &p("out.npy"), "--report", &p("r.json")]);
+    let secs = t.elapsed().as_secs_f64();
+    let (e0, e1) = (faust_error(&p("t0.npy")), faust_error(&p("out.npy")));
+    let r: serde_json::Value = serde_json::from_slice(&dir.read("r.json")).unwrap();
+    eprintln!(
+        "FAUST_r 000 <- 001: mean error {e0:.5} -> {e1:.5}; energy {:.4} -> {:.4} (realised {:.4}); edge stretch {} -> {}; {secs:.2} s",
+        r["energy_init"], r["energy"], r["energy_realised"], r["edge_stretch_init"], r["edge_stretch"]
+    );
+    assert!(e1 <= e0, "{e0} -> {e1}");
+    assert!(r["energy_realised"].as_f64().unwrap() < r["energy_init"].as_f64().unwrap(), "{r}");
+}

@@ -257,6 +257,10 @@ pub struct FlowMap {
     pub positions: Vec<[f64; 3]>,
     /// The nearest vertex of shape 1 to each image (the new p2p_21).
     pub p2p_21: Vec<usize>,
+    /// `||C_T - C12||_F^2` of the output vertex map T (what the advection realised of the fitted
+    /// `E(a)`; the rest is lost to the spectral truncation of `exp(D_V)` and to rounding to
+    /// vertices).
+    pub energy_realised: f64,
     /// Seconds spent fitting and advecting.
     pub fit_seconds: f64,
     pub advect_seconds: f64,
@@ -298,8 +302,12 @@ pub fn flow_map(
     let adv = Advector::new(&geo, &field)?;
     let points = adv.advect_vertices(t0, 1.0, opts.steps)?;
     let positions = points.iter().map(|p| adv.position(p)).collect();
-    let p2p_21 = points.iter().map(|p| adv.nearest_vertex(p)).collect();
-    Ok(FlowMap { fit, field, points, positions, p2p_21, fit_seconds, advect_seconds: t_adv.elapsed().as_secs_f64() })
+    let p2p_21: Vec<usize> = points.iter().map(|p| adv.nearest_vertex(p)).collect();
+    let advect_seconds = t_adv.elapsed().as_secs_f64();
+    let c_t = super::convert::p2p_to_fmap(&p2p_21, phi1.subcols(0, k1), phi2.subcols(0, k2), mass2)?;
+    let r = &c_t - c12;
+    let energy_realised = frob_dot(r.as_ref(), r.as_ref());
+    Ok(FlowMap { fit, field, points, positions, p2p_21, energy_realised, fit_seconds, advect_seconds })
 }
 
 /// Edge stretch of a map from shape 2 (`mesh2`) given by image positions (n2 x 3): over the

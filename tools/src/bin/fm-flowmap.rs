@@ -111,7 +111,7 @@ fn body(a: &Args) -> Result<()> {
             let moved: Vec<f64> = init_pos.iter().zip(&out.positions).map(|(p, q)| fmcore::shape::mesh::norm(fmcore::shape::mesh::sub(*p, *q))).collect();
             Some(serde_json::json!({
                 "k1": k1, "k2": c12.nrows(), "basis": a.basis, "steps": a.steps,
-                "energy_init": out.fit.energy_init, "energy": out.fit.energy,
+                "energy_init": out.fit.energy_init, "energy": out.fit.energy, "energy_realised": out.energy_realised,
                 "iterations": out.fit.iters, "evaluations": out.fit.evals, "converged": out.fit.converged,
                 "coeffs": out.fit.a,
                 "mean_displacement": moved.iter().sum::<f64>() / moved.len().max(1) as f64,
