@@ -3,9 +3,12 @@
 sigma=-0.01) on FAUST (6890 vertices) and on a ~172k-vertex refinement of it (every triangle split
 into s^2 by edge subdivision, written to a temporary OFF).
 
-pyFM is timed in a subprocess twice, pinned (OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1) and unpinned,
-and the faster is quoted (only pinned on the big mesh unless --unpinned-big). Our time is the wall
-time of `fm-laplace MESH | fm-eigs - -k K` as separate processes, with the peak RSS of fm-eigs.
+pyFM runs in a subprocess twice, pinned (OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1) and unpinned,
+and is timed in-process: `TriMesh(path)` and `process(k)`, with the interpreter start-up and the
+imports outside the timed region (its wall time with start-up is recorded too); the faster of
+the two is quoted (only pinned on the big mesh unless --unpinned-big). Our time is the wall time
+of `fm-laplace MESH | fm-eigs - -k K` as separate processes (start-up included), with the peak
+RSS of fm-eigs.
 
 Usage: .venv/bin/python scripts/bench_eigs.py [--ks 100,200] [--subdiv 5] [--skip-big] [--skip-pyfm-big]
 """
@@ -150,13 +153,14 @@ def time_pyfm(mesh, k, pinned, timeout):
     try:
         r = subprocess.run([PY, "-c", PYFM_SNIPPET, str(mesh), str(k), out], env=env, capture_output=True, timeout=timeout)
     except subprocess.TimeoutExpired:
-        return None, None
+        return None, None, None
     wall = time.perf_counter() - t
     if r.returncode != 0:
         raise RuntimeError(r.stderr.decode())
     ev = np.load(out)
     os.unlink(out)
-    return wall, ev
+    inproc = float(r.stdout.decode().strip().splitlines()[-1])
+    return inproc, ev, wall
 
 
 def main():
@@ -192,6 +196,7 @@ def main():
                         continue
                     res[pinned] = time_pyfm(mesh, k, pinned, args.timeout)
             times = {p: r[0] for p, r in res.items() if r[0] is not None}
+            walls = {p: r[2] for p, r in res.items() if r[2] is not None}
             best = min(times.values()) if times else None
             err = None
             for p, r in res.items():
@@ -208,12 +213,13 @@ def main():
             rows.append(row)
             recs.append(dict(mesh=name, vertices=nv, k=k, ours_s=round(ours, 3), ours_1thread_s=round(ours1, 3),
                              peak_rss_mb=round(max(rss, rss1)), pyfm_pinned_s=times.get(True), pyfm_unpinned_s=times.get(False),
+                             pyfm_pinned_wall_with_startup_s=walls.get(True), pyfm_unpinned_wall_with_startup_s=walls.get(False),
                              ratio=round(best / min(ours, ours1), 2) if best else None, max_rel_eval_diff=err,
                              stats=str(stats)))
             print(row, flush=True)
             print("   ", stats, flush=True)
     table = ["| mesh | vertices | k | fm-laplace + fm-eigs, 2 threads = default (s) | same, --threads 1 (s) | peak RSS fm-eigs (MB) "
-             "| pyFM pinned (s) | pyFM unpinned (s) | pyFM / ours (best vs best) | max rel. eigenvalue diff |",
+             "| pyFM pinned, in-process (s) | pyFM unpinned, in-process (s) | pyFM / ours (best vs best) | max rel. eigenvalue diff |",
              "|---|---|---|---|---|---|---|---|---|---|"] + rows
     print()
     print("\n".join(table))
