@@ -6,7 +6,7 @@
 //!
 //! | folder | concept | course |
 //! |---|---|---|
-//! | [`collection`] | collections of shapes through their maps: shape differences (area, conformal), PCA embedding | 5.1 |
+//! | [`collection`] | collections of shapes through their maps: shape differences (area, conformal), PCA embedding; map networks (consistent latent basis, Consistent ZoomOut) | 5.1, 5.2 |
 //! | [`render`] | pictures: a software rasteriser (orthographic camera, z-buffer, Lambert shading, splats), colour maps, the correspondence figure | 2.6 |
 //! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, refinement | 2, 7 |
 //! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter | 7.3 |
@@ -20,7 +20,7 @@
 //! | [`numerics`] | sparse Cholesky, tall products, the preconditioned CG, scratch buffers, threads | |
 //!
 //! Where the next chapters go: partial maps (course chapter 4) in `fmap::partial`; map
-//! networks (5.2) in `collection::network` beside [`collection::shape_difference`]; functional vector fields
+//! networks (5.2) live in [`collection::network`]; functional vector fields
 //! (chapter 6) in `operators::vector_field`; manifold optimisation (3.2) in a `manifold`
 //! folder used by the solvers; a new energy term is one file in [`fmap::energy`]; a new
 //! descriptor one file in [`spectral::descriptors`].

@@ -23,8 +23,12 @@
 //!   A collection against a base shape (Rustamov's exploration): every shape's operators on the
 //!   base's functions, embedded by PCA of the flattened operators, and their Frobenius distances.
 //!
-//! Map networks (course 5.2) go into `collection::network`.
+//! * [`network`] (course section 5.2): networks of maps between N shapes, the consistent
+//!   latent basis (Wang, Huang, Guibas 2013) and its canonical form, maps through it for every
+//!   pair, characteristic shape differences, and Consistent ZoomOut (Huang et al. 2020), as
+//!   pyFM 1.3.1's `FMN`.
 
+pub mod network;
 pub mod shape_difference;
 
 pub use shape_difference::{ShapeDifference, SdType};
