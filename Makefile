@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff clean
+.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network clean
 
 all: build
 
@@ -55,6 +55,9 @@ bench-laplace: build venv
 
 bench-shapediff: build venv
 	$(PY) scripts/bench_shapediff.py
+
+bench-network: build venv
+	$(PY) scripts/bench_network.py --shapes 10
 
 clean:
 	rm -rf out

@@ -212,7 +212,9 @@ fn bad_networks_fail_with_one_line_and_write_nothing() {
     let eye = Mat::<f64>::identity(10, 10);
     std::fs::write(d.join("c.npy"), npy_mat(eye.as_ref())).unwrap();
     std::fs::write(d.join("small.npy"), npy_mat(Mat::<f64>::identity(6, 6).as_ref())).unwrap();
-    let cases: [(&str, &str, &str); 5] = [
+    let cases: [(&str, &str, &str); 7] = [
+        ("e6.txt", "0 1 c.npy -2\n", "line 1: weight '-2' is not a finite non-negative number"),
+        ("e7.txt", "0 1 c.npy\n0 1 c.npy\n", "line 2: edge 0 1 is given twice"),
         ("e1.txt", "0 1 c.npy\n1 7 c.npy\n", "line 2: shape 7 does not exist"),
         ("e2.txt", "0 1 c.npy\n1 2 small.npy\n2 3 c.npy\n", "small.npy: the map is 6x6 but 10x10 is needed"),
         ("e3.txt", "0 1 c.npy\n1 0 c.npy\n2 3 c.npy\n", "the graph is disconnected: 2 components {0,1} {2,3}"),

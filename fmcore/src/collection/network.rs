@@ -436,6 +436,9 @@ pub struct ZoomIteration {
 /// (at the last iteration's M) and the per-iteration records.
 pub struct Zoomed {
     pub edges: Vec<Edge>,
+    /// The last iteration's point maps (all vertices), one per edge, in the edges' order: the
+    /// latent point maps of `cclb`.
+    pub p2p: Vec<Vec<usize>>,
     pub cclb: LatentBasis,
     pub history: Vec<ZoomIteration>,
 }
@@ -462,6 +465,11 @@ pub fn consistent_zoomout(spectra: &[&Spectrum], edges: &[Edge], m_init: usize, 
     let mut m = m_init;
     let mut history = Vec::with_capacity(opt.iters);
     let mut last = None;
+    // Per edge: a cluster index of the two shapes' bases (clusters of Phi at the final size; any
+    // clustering gives the exact neighbours, a good one only makes the search faster) and the
+    // previous iteration's map as the search's hint. Complete iterations only.
+    let mut index: Vec<Option<Option<crate::knn::clustered::ClusterIndex>>> = vec![None; cur.len()];
+    let mut hints: Vec<Option<Vec<usize>>> = vec![None; cur.len()];
     for it in 0..opt.iters {
         let complete = it + 1 == opt.iters || opt.subsample.is_none();
         if opt.isometric {
@@ -476,8 +484,24 @@ pub fn consistent_zoomout(spectra: &[&Spectrum], edges: &[Edge], m_init: usize, 
         let sub = |i: usize| if complete { None } else { opt.subsample.as_ref().map(|s| &s[i][..]) };
         let embs: Vec<Mat<f64>> = (0..n).map(|i| embedding(spectra[i], cb.y[i].as_ref(), sub(i))).collect();
         let mut next = Vec::with_capacity(cur.len());
-        for e in &cur {
-            let p = latent_p2p(embs[e.i].as_ref(), embs[e.j].as_ref());
+        for (x, e) in cur.iter().enumerate() {
+            let p = if complete {
+                let ix = index[x].get_or_insert_with(|| {
+                    let (pi, pj) = (spectra[e.i].evecs.as_ref(), spectra[e.j].evecs.as_ref());
+                    let d = m_final.min(pi.ncols()).min(pj.ncols());
+                    crate::knn::clustered::ClusterIndex::pays_off(pi.nrows(), pj.nrows(), d)
+                        .then(|| crate::knn::clustered::ClusterIndex::build(pi.subcols(0, d), pj.subcols(0, d)))
+                });
+                match ix {
+                    Some(ix) => ix.nearest_hinted(embs[e.i].as_ref(), embs[e.j].as_ref(), hints[x].as_deref()),
+                    None => latent_p2p(embs[e.i].as_ref(), embs[e.j].as_ref()),
+                }
+            } else {
+                latent_p2p(embs[e.i].as_ref(), embs[e.j].as_ref())
+            };
+            if complete {
+                hints[x] = Some(p.clone());
+            }
             let c = if complete {
                 let (si, sj) = (spectra[e.i], spectra[e.j]);
                 p2p_to_fmap(&p, si.evecs.as_ref().subcols(0, new_m), sj.evecs.as_ref().subcols(0, new_m), &sj.mass)?
@@ -493,7 +517,8 @@ pub fn consistent_zoomout(spectra: &[&Spectrum], edges: &[Edge], m_init: usize, 
         last = Some(cb);
         on_iter(it + 1, m);
     }
-    Ok(Zoomed { edges: cur, cclb: last.unwrap(), history })
+    let p2p = hints.into_iter().map(|h| h.expect("the last iteration is complete")).collect();
+    Ok(Zoomed { edges: cur, p2p, cclb: last.unwrap(), history })
 }
 
 #[cfg(test)]

@@ -238,6 +238,9 @@ fn body(a: &Args) -> Result<()> {
         (0..n).flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j))).collect()
     };
 
+    // The edges' point maps of the last Consistent ZoomOut iteration (the same latent point
+    // maps the outputs are, already searched).
+    let mut last_p2p: std::collections::HashMap<(usize, usize), Vec<usize>> = Default::default();
     // The latent basis, and the history of Consistent ZoomOut.
     let (clb, cclb, m_out, history, clb_energy) = if a.zoomout_iters == 0 {
         let l = net::clb(n, &edges, k)?;
@@ -262,6 +265,9 @@ fn body(a: &Args) -> Result<()> {
         let opt = ZoomOptions { iters: a.zoomout_iters, step: a.step, cclb_ratio: a.cclb_ratio, subsample, isometric: !a.no_isometric };
         let z = net::consistent_zoomout(&refs, &edges, k, &opt, &mut |it, m| prog.update(&format!("Consistent ZoomOut iteration {it}, size {m}")))?;
         let energy = z.history.last().map_or(0.0, |h| h.clb_energy);
+        for (e, p) in z.edges.iter().zip(z.p2p) {
+            last_p2p.insert((e.i, e.j), p);
+        }
         (None, z.cclb, k_final, z.history, energy)
     };
     prog.done();
@@ -271,7 +277,10 @@ fn body(a: &Args) -> Result<()> {
     let mut maps: std::collections::BTreeMap<(usize, usize), (Mat<f64>, Vec<usize>)> = Default::default();
     for (x, &(i, j)) in pairs.iter().enumerate() {
         prog.update(&format!("maps {}/{}", x + 1, pairs.len()));
-        let p = net::latent_p2p(embs[i].as_ref(), embs[j].as_ref());
+        let p = match last_p2p.remove(&(i, j)) {
+            Some(p) => p,
+            None => net::latent_p2p(embs[i].as_ref(), embs[j].as_ref()),
+        };
         let c = if a.zoomout_iters == 0 {
             cclb_map(&cclb, i, j)?
         } else {
