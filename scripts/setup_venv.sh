@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
-PKGS="numpy scipy pyfmaps==1.3.1 plyfile trimesh matplotlib pytest"
+PKGS="numpy scipy pyfmaps==1.3.1 plyfile trimesh matplotlib pytest robust_laplacian==1.1.0"
 if [ -f "$VENV/.stamp" ] && [ "$(cat "$VENV/.stamp")" = "$PKGS" ]; then exit 0; fi
 python3 -m venv "$VENV"
 "$VENV/bin/pip" install -q --disable-pip-version-check $PKGS

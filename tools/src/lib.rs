@@ -558,6 +558,52 @@ pub fn clean_laplacian(tool: &str, quiet: bool, name: &str, mesh: &Mesh, kind: M
     Ok((lap, mesh))
 }
 
+/// Parse `--laplacian cotan|robust` and `--mollify` into the robust mollification factor
+/// (`None` = the cotangent Laplacian). The robust Laplacian has the lumped barycentric mass only.
+pub fn robust_choice(laplacian: &str, mollify: Option<f64>, mass: MassKind) -> Result<Option<f64>> {
+    match laplacian {
+        "cotan" => {
+            if mollify.is_some() {
+                return Err(FmError::usage("--mollify applies to --laplacian robust only"));
+            }
+            Ok(None)
+        }
+        "robust" => {
+            if mass != MassKind::Barycentric {
+                return Err(FmError::usage("--laplacian robust has the lumped (barycentric) mass only"));
+            }
+            let m = mollify.unwrap_or(fmcore::operators::robust_laplacian::DEFAULT_MOLLIFY);
+            if !(m >= 0.0 && m.is_finite()) {
+                return Err(FmError::usage(format!("--mollify {m} must be a finite number >= 0")));
+            }
+            Ok(Some(m))
+        }
+        _ => Err(FmError::usage(format!("unknown --laplacian '{laplacian}' (expected cotan or robust)"))),
+    }
+}
+
+/// [`clean_laplacian`], or the robust Laplacian (Sharp and Crane 2020) when `robust` holds a
+/// mollification factor: same clean-up, then the tufted intrinsic Delaunay Laplacian.
+pub fn clean_laplacian_with(
+    tool: &str,
+    quiet: bool,
+    name: &str,
+    mesh: &Mesh,
+    kind: MassKind,
+    robust: Option<f64>,
+) -> Result<(Laplacian, Mesh)> {
+    let Some(mollify) = robust else {
+        return clean_laplacian(tool, quiet, name, mesh, kind);
+    };
+    let (mesh, warnings) = fmcore::shape::check::clean_mesh(mesh);
+    for w in &warnings {
+        warn(tool, quiet, &format!("{name}: {w}"));
+    }
+    let (lap, _info) =
+        fmcore::operators::robust_laplacian::robust_laplacian(&mesh, mollify).map_err(|e| e.context(name))?;
+    Ok((lap, mesh))
+}
+
 /// Refuse to dump binary data on a terminal.
 pub fn check_binary_stdout(path: Option<&str>) -> Result<()> {
     if matches!(path, None | Some("-")) && std::io::stdout().is_terminal() {

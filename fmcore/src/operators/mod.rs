@@ -8,6 +8,9 @@
 //! * [`multiplication`]: `X_f = Phi^T M Diag(f) Phi`, multiplication by f in the eigenbasis
 //!   (descriptor commutativity, course sections 2.4.3 and 3.6).
 //!
+//! * [`robust_laplacian`]: the robust (tufted intrinsic Delaunay) Laplacian of Sharp and Crane
+//!   2020 for non-manifold meshes and bad triangles: the same types as [`laplacian`].
+//!
 //! Gradients and divergences come from the mesh's cached [`crate::shape::Geometry`].
 //! * [`vector_field`]: tangent face fields, the derivation operator D_V (hat basis and reduced),
 //!   its flow `exp(t D_V)` as a functional map, the pushforward and the matrix exponential
@@ -16,4 +19,5 @@
 pub mod laplacian;
 pub mod multiplication;
 pub mod orientation;
+pub mod robust_laplacian;
 pub mod vector_field;

@@ -6,7 +6,7 @@ use fmcore::spectral::eigs::{laplacian_eigs, EigsOptions};
 use fmcore::error::{FmError, Result};
 use fmcore::{io::formats::laplacian_from_npz, Spectrum};
 use fmcore::operators::laplacian::MassKind;
-use fmtools::{check_binary_stdout, clean_laplacian, display_name, read_input, warn, CommonArgs, Outputs, Progress};
+use fmtools::{check_binary_stdout, clean_laplacian_with, display_name, robust_choice, read_input, warn, CommonArgs, Outputs, Progress};
 
 const TOOL: &str = "fm-eigs";
 
@@ -31,7 +31,8 @@ In Python: s = np.load('spec.npz'); s['evals'], s['evecs']  (pyFM: mesh.eigenval
 fm-eigs tr_reg_000.off -k 100 -o spec.npz\n  \
 fm-laplace a.off | fm-eigs - -k 100 > a.spec.npz\n  \
 fm-eigs L.npz -k 200 --tol 1e-12 -o spec.npz\n  \
-fm-eigs shape.ply -k 50 --mass full -o spec.npz"
+fm-eigs shape.ply -k 50 --mass full -o spec.npz\n  \
+fm-eigs scan.off -k 50 --laplacian robust -o spec.npz"
 )]
 struct Args {
     /// Input: mesh (.off/.obj/.ply), fm-laplace .npz, or `-` for stdin.
@@ -47,6 +48,13 @@ struct Args {
     /// input carries its own mass.
     #[arg(long, value_name = "KIND")]
     mass: Option<String>,
+    /// Laplacian for a mesh input: cotan (default) or robust (Sharp and Crane 2020's tufted
+    /// intrinsic Delaunay Laplacian, as fm-laplace --laplacian robust).
+    #[arg(long, value_name = "KIND")]
+    laplacian: Option<String>,
+    /// Relative mollification of --laplacian robust (default 1e-5; 0 = none).
+    #[arg(long, value_name = "EPS")]
+    mollify: Option<f64>,
     /// Residual tolerance of the shift-inverted problem, ||T x - theta x|| <= tol theta
     /// (ARPACK's test; bounds ||A^-1 (W phi - lambda M phi)||_M <= tol, A = W + s M).
     #[arg(long, default_value_t = 1e-12)]
@@ -89,8 +97,10 @@ fn body(args: &Args) -> Result<()> {
     let quiet = args.common.quiet;
     let bytes = read_input(&args.input)?;
     let (lap, mesh) = if fmcore::io::npy::is_npz(&bytes) {
-        if args.mass.is_some() {
-            return Err(FmError::usage("--mass applies to mesh inputs only (the Laplacian .npz carries its mass)"));
+        if args.mass.is_some() || args.laplacian.is_some() || args.mollify.is_some() {
+            return Err(FmError::usage(
+                "--mass, --laplacian and --mollify apply to mesh inputs only (the Laplacian .npz carries its matrices)",
+            ));
         }
         let (lap, mesh) = laplacian_from_npz(bytes).map_err(|e| e.context(name))?;
         // A mesh input has had its clean-up warnings (zero-area faces, zero-mass vertices)
@@ -108,9 +118,10 @@ fn body(args: &Args) -> Result<()> {
         (lap, mesh)
     } else {
         let kind: MassKind = args.mass.as_deref().unwrap_or("barycentric").parse()?;
+        let robust = robust_choice(args.laplacian.as_deref().unwrap_or("cotan"), args.mollify, kind)?;
         let mesh = fmcore::io::mesh::read_mesh(&bytes, &args.input).map_err(|e| e.context(name))?;
         drop(bytes);
-        let (lap, mesh) = clean_laplacian(TOOL, quiet, name, &mesh, kind)?;
+        let (lap, mesh) = clean_laplacian_with(TOOL, quiet, name, &mesh, kind, robust)?;
         (lap, Some(mesh))
     };
     if let Some(m) = &mesh {

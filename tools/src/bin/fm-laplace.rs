@@ -1,12 +1,12 @@
-//! fm-laplace: cotangent Laplacian (stiffness W) and mass M of a triangle mesh as an `.npz`, or
-//! the mesh consistency report (`--check`) as JSON.
+//! fm-laplace: cotangent (or robust) Laplacian (stiffness W) and mass M of a triangle mesh as an
+//! `.npz`, or the mesh consistency report (`--check`) as JSON.
 
 use clap::Parser;
 use fmcore::error::Result;
 use fmcore::io::formats::laplacian_to_npz;
 use fmcore::operators::laplacian::MassKind;
 use fmcore::shape::check::check_mesh;
-use fmtools::{check_binary_stdout, clean_laplacian, display_name, read_mesh, CommonArgs, Outputs};
+use fmtools::{check_binary_stdout, clean_laplacian_with, display_name, robust_choice, read_mesh, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-laplace";
 
@@ -23,10 +23,17 @@ Before assembly, faces with a repeated vertex index and duplicate faces are remo
 vertices are never removed or renumbered. Zero-area faces add nothing to W and M, isolated vertices get zero \
 mass (fm-eigs leaves them out of the eigenproblem); both are reported as warnings.\n\n\
 In Python: z = np.load('L.npz'); W = scipy.sparse.csc_matrix((z['W_data'], z['W_indices'], z['W_indptr']), \
-shape=z['W_shape']); M = scipy.sparse.diags(z['M'])",
+shape=z['W_shape']); M = scipy.sparse.diags(z['M'])\n\n\
+--laplacian robust: the tufted intrinsic Delaunay Laplacian of Sharp and Crane 2020 (\"A Laplacian for \
+Nonmanifold Triangle Meshes\"; the robust_laplacian package's mesh_laplacian): edge lengths mollified by \
+--mollify x mean edge length, every face doubled and glued around its edges (non-manifold edges and \
+boundaries allowed), intrinsic Delaunay edge flips, then half the cotan Laplacian and half the lumped mass \
+of that cover. Same sign as the cotan W (positive semi-definite), non-negative edge weights; equals the \
+cotan W on a mesh that is already intrinsically Delaunay. Lumped barycentric mass only.",
     after_help = "Examples:\n  \
 fm-laplace tr_reg_000.off -o L.npz\n  \
 fm-laplace shape.ply --mass voronoi -o L.npz\n  \
+fm-laplace scan.ply --laplacian robust -o L.npz\n  \
 fm-laplace tr_reg_000.off | fm-eigs - -k 50 -o spectrum.npz\n  \
 cat shape.obj | fm-laplace - > L.npz\n  \
 fm-laplace --check shape.off            (JSON report on stdout)"
@@ -42,6 +49,15 @@ struct Args {
     /// Voronoi, Meyer et al. 2003) or full (consistent FEM, pyFM's fem_area_mat).
     #[arg(long, default_value = "barycentric", value_name = "KIND")]
     mass: String,
+    /// Laplacian: cotan (the cotangent Laplacian, default) or robust (the tufted intrinsic
+    /// Delaunay Laplacian of Sharp and Crane 2020, for non-manifold meshes and bad triangles).
+    #[arg(long, default_value = "cotan", value_name = "KIND")]
+    laplacian: String,
+    /// Relative mollification of --laplacian robust: every edge is lengthened by at most what
+    /// makes each triangle satisfy the triangle inequality by EPS x mean edge length.
+    /// Default 1e-5 (robust_laplacian's); 0 = none.
+    #[arg(long, value_name = "EPS")]
+    mollify: Option<f64>,
     /// Print the mesh consistency report (JSON) instead of the Laplacian.
     #[arg(long)]
     check: bool,
@@ -55,6 +71,7 @@ fn main() {
 
 fn body(args: &Args) -> Result<()> {
     let kind: MassKind = args.mass.parse()?;
+    let robust = robust_choice(&args.laplacian, args.mollify, kind)?;
     let out = args.output.as_deref();
     let name = display_name(&args.mesh);
     if args.check {
@@ -63,7 +80,7 @@ fn body(args: &Args) -> Result<()> {
     }
     check_binary_stdout(out)?;
     let mesh = read_mesh(&args.mesh)?;
-    let (lap, mesh) = clean_laplacian(TOOL, args.common.quiet, name, &mesh, kind)?;
+    let (lap, mesh) = clean_laplacian_with(TOOL, args.common.quiet, name, &mesh, kind, robust)?;
     let bytes = laplacian_to_npz(&lap, &mesh)?;
     Outputs::with(|o| o.add_bytes(out, bytes))
 }
