@@ -31,7 +31,8 @@ use super::laplacian::{Laplacian, LaplacianInfo, Mass};
 use crate::error::{FmError, Result};
 use crate::shape::mesh::{dot, norm, sub, Mesh};
 use faer::sparse::{SparseColMat, Triplet};
-use std::collections::{HashMap, VecDeque};
+use rustc_hash::FxHashMap;
+use std::collections::VecDeque;
 
 /// Default relative mollification factor (geometry-central's and robust_laplacian's 1e-5).
 pub const DEFAULT_MOLLIFY: f64 = 1e-5;
@@ -203,7 +204,8 @@ fn tufted_cover(mesh: &Mesh, mollify: f64, info: &mut RobustInfo) -> Cover {
     let p = &mesh.vertices;
     // Original edges, numbered in order of first appearance (face order, corner order); the
     // canonical halfedge is the first one seen. Front halfedge 3f+k runs f[k] -> f[k+1].
-    let mut key_to_edge: HashMap<(usize, usize), usize> = HashMap::with_capacity(m * 2);
+    let mut key_to_edge: FxHashMap<(usize, usize), usize> = FxHashMap::default();
+    key_to_edge.reserve(m * 2);
     let mut front_edge = vec![0usize; 3 * m];
     let mut orig_he: Vec<usize> = Vec::with_capacity(m * 3 / 2 + 3);
     let mut edge_faces: Vec<Vec<usize>> = Vec::with_capacity(m * 3 / 2 + 3);
