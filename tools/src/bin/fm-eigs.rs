@@ -97,9 +97,12 @@ fn body(args: &Args) -> Result<()> {
     let quiet = args.common.quiet;
     let bytes = read_input(&args.input)?;
     let (lap, mesh) = if fmcore::io::npy::is_npz(&bytes) {
-        if args.mass.is_some() || args.laplacian.is_some() || args.mollify.is_some() {
+        if args.mass.is_some() {
+            return Err(FmError::usage("--mass applies to mesh inputs only (the Laplacian .npz carries its mass)"));
+        }
+        if args.laplacian.is_some() || args.mollify.is_some() {
             return Err(FmError::usage(
-                "--mass, --laplacian and --mollify apply to mesh inputs only (the Laplacian .npz carries its matrices)",
+                "--laplacian and --mollify apply to mesh inputs only (the Laplacian .npz carries its matrices)",
             ));
         }
         let (lap, mesh) = laplacian_from_npz(bytes).map_err(|e| e.context(name))?;
