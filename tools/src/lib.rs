@@ -596,11 +596,23 @@ pub fn clean_laplacian_with(
         return clean_laplacian(tool, quiet, name, mesh, kind);
     };
     let (mesh, warnings) = fmcore::shape::check::clean_mesh(mesh);
-    for w in &warnings {
+    // The cotan assembly's notes on zero-area faces do not apply: the robust Laplacian keeps
+    // them (the mollification gives them area, the flips remove them).
+    for w in warnings.iter().filter(|w| !w.contains("zero-area")) {
         warn(tool, quiet, &format!("{name}: {w}"));
     }
-    let (lap, _info) =
+    let (lap, info) =
         fmcore::operators::robust_laplacian::robust_laplacian(&mesh, mollify).map_err(|e| e.context(name))?;
+    if info.nonmanifold_edges > 0 || info.mollify_epsilon > 0.0 {
+        warn(
+            tool,
+            quiet,
+            &format!(
+                "{name}: robust Laplacian: {} non-manifold edge(s), {} boundary edge(s), edges lengthened by {:.3e} (mollification), {} intrinsic flip(s)",
+                info.nonmanifold_edges, info.boundary_edges, info.mollify_epsilon, info.flips
+            ),
+        );
+    }
     Ok((lap, mesh))
 }
 
