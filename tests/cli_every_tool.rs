@@ -86,6 +86,8 @@ fn invocations() -> Vec<(&'static str, Vec<&'static str>)> {
         ("fm-vf", vec!["{S.npz}", "--rotate-axis", "0,0,1", "-k", "10", "-o", "@out.npy"]),
         ("fm-vf", vec!["{S.npz}", "--field", "{V.npy}", "-k", "10", "-o", "@out.npy"]),
         ("fm-vf-design", vec!["{S.npz}", "-k", "10", "--basis", "8", "--killing", "2", "-o", "@out.npz"]),
+        ("fm-flowmap", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--init", "{P.npy}", "--basis", "6", "--steps", "2", "-o", "@out.npy"]),
+        ("fm-p2p", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--cpd", "--iters", "3", "-o", "@out.npy"]),
     ]
 }
 
