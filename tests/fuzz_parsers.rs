@@ -9,7 +9,8 @@
 //!   vertices, .npy shapes of 10^12 entries, a zip entry announcing gigabytes) and every input the
 //!   fuzzer ever found.
 //! - `fuzz` (ignored; `make fuzz FUZZ_SECONDS=N`): N seconds per target (default 10); an input
-//!   that panics is saved as tests/fuzz/corpus/TARGET/crash-HASH and fails the run.
+//!   that panics is saved as tests/fuzz/corpus/TARGET/crash-HASH, one that runs over 20 s as
+//!   slow-HASH, and the run fails. FUZZ_TARGETS=npy,npz picks targets.
 
 use fmcore::io::mesh::{read_mesh, write_obj, write_off, write_ply};
 use fmcore::io::npy::{npy_f64, npy_i64, npy_mat, npy_mat_layout, read_npy_f64, read_npy_i64, read_npy_mat, NpzIn};
@@ -207,14 +208,38 @@ fn fnv(b: &[u8]) -> u64 {
     b.iter().fold(0xcbf29ce484222325u64, |h, &x| (h ^ x as u64).wrapping_mul(0x100000001b3))
 }
 
+/// Seconds one input may take before the fuzzer calls it a hang.
+const SLOW: u64 = 20;
+
 #[test]
 #[ignore]
 fn fuzz() {
     let secs: u64 = std::env::var("FUZZ_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
     let seed: u64 = std::env::var("FUZZ_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0x9e3779b97f4a7c15);
     std::panic::set_hook(Box::new(|_| {}));
+    // A watchdog: an input that keeps a parser busy for SLOW seconds is a bug too (a hang that
+    // a panic hook cannot see). It is saved as slow-HASH in the corpus and the run fails.
+    let current: std::sync::Arc<std::sync::Mutex<Option<(&'static str, Vec<u8>, Instant)>>> = Default::default();
+    {
+        let current = current.clone();
+        std::thread::spawn(move || loop {
+            std::thread::sleep(Duration::from_millis(500));
+            let g = current.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some((name, input, t)) = g.as_ref() {
+                if t.elapsed() > Duration::from_secs(SLOW) {
+                    let dir = corpus_dir(name);
+                    std::fs::create_dir_all(&dir).unwrap();
+                    let p = dir.join(format!("slow-{:016x}", fnv(input)));
+                    std::fs::write(&p, input).unwrap();
+                    eprintln!("fuzz {name}: an input ran over {SLOW} s, saved as {}", p.display());
+                    std::process::exit(1);
+                }
+            }
+        });
+    }
     let mut crashes = Vec::new();
-    for (name, f) in targets() {
+    let only: Option<Vec<String>> = std::env::var("FUZZ_TARGETS").ok().map(|v| v.split(',').map(str::to_string).collect());
+    for (name, f) in targets().into_iter().filter(|(n, _)| only.as_ref().is_none_or(|o| o.iter().any(|x| x == n))) {
         let mut pool = seeds(name);
         if let Ok(dir) = std::fs::read_dir(corpus_dir(name)) {
             pool.extend(dir.filter_map(|e| std::fs::read(e.ok()?.path()).ok()).filter(|b| b.len() < 1 << 20));
@@ -226,7 +251,10 @@ fn fuzz() {
             let b = rng.below(pool.len());
             let input = mutate(&mut rng, &pool[a], &pool[b]);
             runs += 1;
-            if let Err(msg) = run_one(f, &input) {
+            *current.lock().unwrap_or_else(|e| e.into_inner()) = Some((name, input.clone(), Instant::now()));
+            let result = run_one(f, &input);
+            *current.lock().unwrap_or_else(|e| e.into_inner()) = None;
+            if let Err(msg) = result {
                 let dir = corpus_dir(name);
                 std::fs::create_dir_all(&dir).unwrap();
                 let p = dir.join(format!("crash-{:016x}", fnv(&input)));

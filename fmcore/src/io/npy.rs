@@ -160,13 +160,24 @@ fn npy_shape<R: Read>(f: &npyz::NpyFile<R>) -> Vec<usize> {
 /// The number of entries of `shape`, refused when it (or its byte size at 8 bytes an entry)
 /// overflows: a header like `(3, 2**63)` would otherwise wrap to a small count that passes the
 /// size checks and then ask for an impossible matrix.
+///
+/// An empty array (a zero in its shape) holds no data that would bound its other dimensions, so
+/// those are limited to [`MAX_EMPTY_DIM`]: `(0, 10**12)` would otherwise make a reader walk 10^12
+/// empty columns (found by the fuzzer: a hang, not a crash).
 fn shape_entries(shape: &[usize]) -> Result<usize> {
-    shape
+    let n = shape
         .iter()
         .try_fold(1usize, |n, &d| n.checked_mul(d))
         .filter(|n| n.checked_mul(8).is_some_and(|b| b <= isize::MAX as usize))
-        .ok_or_else(|| FmError::input(format!("the .npy header announces an impossible shape {shape:?}")))
+        .ok_or_else(|| FmError::input(format!("the .npy header announces an impossible shape {shape:?}")))?;
+    if n == 0 && shape.iter().any(|&d| d > MAX_EMPTY_DIM) {
+        return Err(FmError::input(format!("the .npy header announces an empty array of shape {shape:?}")));
+    }
+    Ok(n)
 }
+
+/// The largest dimension of an empty array that the readers accept (see [`shape_entries`]).
+pub const MAX_EMPTY_DIM: usize = 1 << 20;
 
 fn type_str<R: Read>(f: &npyz::NpyFile<R>) -> Result<(char, u64, String)> {
     match f.dtype() {
