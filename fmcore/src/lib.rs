@@ -39,6 +39,7 @@ pub mod knn;
 pub mod matching;
 pub mod numerics;
 pub mod operators;
+pub mod partial;
 pub mod render;
 pub mod shape;
 pub mod spectral;
