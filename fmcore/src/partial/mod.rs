@@ -53,11 +53,13 @@ pub struct PartialOptions {
     pub refine_from: usize,
     /// Area the full shape is (virtually) scaled to.
     pub ref_area: f64,
+    /// The alternation stops when the C-energy rises by more than this fraction.
+    pub rise_tol: f64,
 }
 
 impl Default for PartialOptions {
     fn default() -> Self {
-        PartialOptions { k: 90, mu1: 1.0, mu2: 1e3, mu3: 1.0, mu4: 1e2, sigma: 0.2, outer: 4, c_iters: 1000, v_iters: 200, refine_from: 30, ref_area: 1.75e4 }
+        PartialOptions { k: 90, mu1: 1.0, mu2: 1e3, mu3: 1.0, mu4: 1e2, sigma: 0.2, outer: 4, c_iters: 1000, v_iters: 200, refine_from: 0, ref_area: 1.75e4, rise_tol: 0.05 }
     }
 }
 
@@ -141,7 +143,14 @@ pub fn partial_map(full: &Spectrum, part: &Spectrum, mesh_full: &Mesh, g: MatRef
     let wmax = (0..k).flat_map(|j| (0..k).map(move |i| (i, j))).fold(0.0f64, |m, (i, j)| m.max(w[(i, j)]));
     let w2 = Mat::from_fn(k, k, |i, j| w[(i, j)] * w[(i, j)]);
     let d: Vec<f64> = (0..k).map(|i| if i < r { 1.0 } else { 0.0 }).collect();
-    let a = project(phi_n, &part.mass, f);
+    // Descriptor columns are taken as unit M-norm on their own shape (fm-descriptors'
+    // convention); scaled by sqrt(own area) they have unit mean square on both shapes, the
+    // scale a part shares with its model.
+    let (gs, fs) = (area_full.sqrt(), area_part.sqrt());
+    let g = Mat::from_fn(g.nrows(), g.ncols(), |i, j| gs * g[(i, j)]);
+    let g = g.as_ref();
+    let fmass: Vec<f64> = part.mass.iter().map(|m| m * fs).collect();
+    let a = project(phi_n, &fmass, f);
     let scale_a = (0..a.ncols()).map(|j| a.col(j).norm_l2()).sum::<f64>() / a.ncols() as f64;
     let eps = 1e-6 * scale_a.max(1e-300);
     let geo = Geometry::new(mesh_full);
@@ -164,7 +173,7 @@ pub fn partial_map(full: &Spectrum, part: &Spectrum, mesh_full: &Mesh, g: MatRef
         let cterms = ce.eval(&c, None);
         on_iter(&format!("outer {}: C-step {} iterations, energy {:.6e}", it + 1, rep.n_iter, cterms.total));
         if let Some((e, _, _)) = &best {
-            if cterms.total > *e {
+            if cterms.total > *e * (1.0 + opt.rise_tol) {
                 break;
             }
         }
