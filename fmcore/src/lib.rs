@@ -8,6 +8,7 @@
 //! |---|---|---|
 //! | [`collection`] | collections of shapes through their maps: shape differences (area, conformal), PCA embedding | 5.1 |
 //! | [`render`] | pictures: a software rasteriser (orthographic camera, z-buffer, Lambert shading, splats), colour maps, the correspondence figure | 2.6 |
+//! | [`partial`] | partial functional maps: rank and slanted mask, C-step and v-step, partial ZoomOut | 4.1 |
 //! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, refinement | 2, 7 |
 //! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter | 7.3 |
 //! | [`eval`] | geodesic error of a point map against ground truth | 2.5 |
@@ -19,7 +20,7 @@
 //! | [`knn`] | exact nearest neighbours (brute GEMM, kd-tree, cluster-pruned) | |
 //! | [`numerics`] | sparse Cholesky, tall products, the preconditioned CG, scratch buffers, threads | |
 //!
-//! Where the next chapters go: partial maps (course chapter 4) in `fmap::partial`; map
+//! Where the next chapters go: clutter and puzzles (course 4.2, 4.3) beside [`partial`]; map
 //! networks (5.2) in `collection::network` beside [`collection::shape_difference`]; functional vector fields
 //! (chapter 6) in `operators::vector_field`; manifold optimisation (3.2) in a `manifold`
 //! folder used by the solvers; a new energy term is one file in [`fmap::energy`]; a new

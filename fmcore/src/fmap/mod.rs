@@ -10,7 +10,7 @@
 //!   [`solve`]: the driver that weighs and minimises them (course section 2.4).
 //! * [`refine`]: ICP and ZoomOut (course sections 2.6 and 7.2).
 //!
-//! Partial functional maps (course chapter 4) go into `fmap::partial`.
+//! Partial functional maps (course chapter 4) are in `crate::partial`.
 
 pub mod algebra;
 pub mod convert;
