@@ -1,6 +1,7 @@
 //! fm-partial against truth: FAUST tr_reg_001 cut by a plane (feet and shins removed) matched
 //! into tr_reg_000 (same vertex order, so the ground truth is the kept indices): r/k within 0.1
-//! of the area ratio, IoU of eta(v) > 1/2 with the true region >= 0.8; and bad input.
+//! of the area ratio, IoU of eta(v) > 1/2 with the true region >= 0.8, mean geodesic error below
+//! fm-solve + fm-zoomout's from the same descriptors; and bad input.
 //! The FAUST 6890 data lives outside the repository (`../shared/data/faust_6890`); without it
 //! the truth test is skipped, saying so.
 
@@ -105,9 +106,7 @@ fn plane_cut_of_faust_against_truth() {
         zoom * 100.0
     );
     assert!(iou >= 0.8, "IoU {iou}");
-    // The point map is not yet better than fm-solve + fm-zoomout on this pair (see the README):
-    // only a sanity bound is asserted, the numbers are printed above.
-    assert!(ours < 0.6, "fm-partial mean error {ours} (fm-zoomout {zoom})");
+    assert!(ours < zoom, "fm-partial {ours} is not below fm-solve + fm-zoomout {zoom}");
 }
 
 #[test]

@@ -16,7 +16,9 @@
 //! The published weights (mu1 = 1, mu2 = 1e3, mu3 = 1, mu4 = 1e2, sigma = 0.2) are tuned for
 //! full shapes of area about 1.75e4: the energies are evaluated as if both shapes were scaled by
 //! one factor s to that area (the data term scales by s, the area term by s^4, MS by s; C does not
-//! change), so the weights hold at any scale.
+//! change), so the weights hold at any scale. The default mu2 is 30, not 1e3: with WKS
+//! descriptors (the paper used SHOT) 1e3 let the orthogonality swamp the data term (FAUST plane
+//! cut, mean error x100 40.4 at 1e3, 35.9 at 1e2, 31.4 at 30, 45.3 at 1; tuned on that one pair).
 //!
 //! Conventions: fmtools' `C12` (k2 x k1, full -> part) is `C^T`; `p2p_21` has a full-shape
 //! vertex for each part vertex. Costs: O(k^2 p + k^3) per C-step evaluation, O(n k p) per
@@ -55,11 +57,13 @@ pub struct PartialOptions {
     pub ref_area: f64,
     /// The alternation stops when the C-energy rises by more than this fraction.
     pub rise_tol: f64,
+    /// Initial C (k x k, part -> full) instead of the mask's `(max W - W) / max W`.
+    pub init_c: Option<Mat<f64>>,
 }
 
 impl Default for PartialOptions {
     fn default() -> Self {
-        PartialOptions { k: 90, mu1: 1.0, mu2: 1e3, mu3: 1.0, mu4: 1e2, sigma: 0.2, outer: 4, c_iters: 1000, v_iters: 200, refine_from: 0, ref_area: 1.75e4, rise_tol: 0.05 }
+        PartialOptions { k: 90, mu1: 1.0, mu2: 30.0, mu3: 1.0, mu4: 1e2, sigma: 0.2, outer: 4, c_iters: 1000, v_iters: 200, refine_from: 0, ref_area: 1.75e4, rise_tol: 0.05, init_c: None }
     }
 }
 
@@ -154,7 +158,11 @@ pub fn partial_map(full: &Spectrum, part: &Spectrum, mesh_full: &Mesh, g: MatRef
     let scale_a = (0..a.ncols()).map(|j| a.col(j).norm_l2()).sum::<f64>() / a.ncols() as f64;
     let eps = 1e-6 * scale_a.max(1e-300);
     let geo = Geometry::new(mesh_full);
-    let mut c: Vec<f64> = (0..k * k).map(|x| (wmax - w[(x % k, x / k)]) / wmax.max(1e-300)).collect();
+    let mut c: Vec<f64> = match &opt.init_c {
+        Some(c0) if c0.shape() == (k, k) => (0..k * k).map(|x| c0[(x % k, x / k)]).collect(),
+        Some(c0) => return Err(FmError::input(format!("initial map is {}x{}, expected {k}x{k}", c0.nrows(), c0.ncols()))),
+        None => (0..k * k).map(|x| (wmax - w[(x % k, x / k)]) / wmax.max(1e-300)).collect(),
+    };
     let mut v: Vec<f64> = vec![1.0; full.n()];
     let mut u: Vec<f64> = vec![1.0; full.n()];
     let mut outer = Vec::new();

@@ -19,7 +19,7 @@ FULL is the complete model (shape 1), PART a part of it (shape 2). The rank r = 
 C-step: min_C ||C A - B(v)||_2,1 + mu1 ||C o W||^2 + mu2 ||C^T C - diag(1_r, 0)||^2\n  \
 v-step: min_v ||C A - B(v)||_2,1 + mu3 (area(PART) - area(eta(v)))^2 + mu4 MS(eta(v))\n\
 (C maps PART coefficients to FULL, A, B the projected descriptors, B masked by the soft indicator eta(v) on FULL), \
-then refines by a partial ZoomOut restricted to eta(v) > 1/2. The weights are the paper's, applied as if FULL had area 1.75e4.",
+optionally (--refine-from) refines by a partial ZoomOut restricted to eta(v) > 1/2. The weights are the paper's (but mu2 = 30), applied as if FULL had area 1.75e4.",
     after_help = "Examples:\n  \
 fm-eigs full.off -k 100 -o full.npz && fm-eigs part.off -k 100 -o part.npz\n  \
 fm-descriptors full.npz -o d1.npy && fm-descriptors part.npz -o d2.npy\n  \
@@ -54,12 +54,22 @@ struct Args {
     refine_from: usize,
     #[arg(long, default_value_t = 1.0, value_name = "W")]
     mu1: f64,
-    #[arg(long, default_value_t = 1e3, value_name = "W")]
+    /// Orthogonality weight (the paper's 1e3 is too strong with WKS descriptors).
+    #[arg(long, default_value_t = 30.0, value_name = "W")]
     mu2: f64,
     #[arg(long, default_value_t = 1.0, value_name = "W")]
     mu3: f64,
     #[arg(long, default_value_t = 1e2, value_name = "W")]
     mu4: f64,
+    /// L-BFGS iterations of each C-step.
+    #[arg(long, default_value_t = 1000, value_name = "N")]
+    c_iters: usize,
+    /// L-BFGS iterations of each v-step.
+    #[arg(long, default_value_t = 200, value_name = "N")]
+    v_iters: usize,
+    /// Initial C12 (k x k, FULL -> PART) instead of the mask's.
+    #[arg(long, value_name = "C12.npy")]
+    init_map: Option<String>,
     /// Output C12 (k x k) .npy; default stdout.
     #[arg(short, long, value_name = "C12.npy")]
     output: Option<String>,
@@ -119,7 +129,23 @@ fn body(a: &Args) -> Result<()> {
             g.view().ncols()
         )));
     }
-    let opt = PartialOptions { k: a.k, mu1: a.mu1, mu2: a.mu2, mu3: a.mu3, mu4: a.mu4, outer: a.outer, refine_from: a.refine_from, ..Default::default() };
+    let init_c = match &a.init_map {
+        Some(p) => Some(fmtools::read_matrix(p)?.transpose().to_owned()),
+        None => None,
+    };
+    let opt = PartialOptions {
+        k: a.k,
+        mu1: a.mu1,
+        mu2: a.mu2,
+        mu3: a.mu3,
+        mu4: a.mu4,
+        outer: a.outer,
+        refine_from: a.refine_from,
+        c_iters: a.c_iters,
+        v_iters: a.v_iters,
+        init_c,
+        ..Default::default()
+    };
     let prog = Progress::new(TOOL, a.common.quiet);
     let t0 = std::time::Instant::now();
     let res = partial::partial_map(&full, &part, &mesh, g.view(), f.view(), &opt, &mut |m| prog.update(m))?;
