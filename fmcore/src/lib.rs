@@ -8,8 +8,9 @@
 //! |---|---|---|
 //! | [`collection`] | collections of shapes through their maps: shape differences (area, conformal), PCA embedding; map networks (consistent latent basis, Consistent ZoomOut) | 5.1, 5.2 |
 //! | [`render`] | pictures: a software rasteriser (orthographic camera, z-buffer, Lambert shading, splats), colour maps, the correspondence figure | 2.6 |
+//! | [`partial`] | partial functional maps: rank and slanted mask, C-step and v-step, partial ZoomOut | 4.1 |
 //! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, refinement | 2, 7 |
-//! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter | 7.3 |
+//! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter, Coherent Point Drift | 7.3, 7.4 |
 //! | [`eval`] | geodesic error of a point map against ground truth | 2.5 |
 //! | [`spectral`] | [`Spectrum`], the Laplace-Beltrami eigensolver, descriptors (HKS, WKS, ...) | 2.1-2.3 |
 //! | [`geodesic`] | geodesic distances (heat method), edge graphs and sampling | |
@@ -19,7 +20,7 @@
 //! | [`knn`] | exact nearest neighbours (brute GEMM, kd-tree, cluster-pruned) | |
 //! | [`numerics`] | sparse Cholesky, tall products, the preconditioned CG, scratch buffers, threads | |
 //!
-//! Where the next chapters go: partial maps (course chapter 4) in `fmap::partial`; map
+//! Where the next chapters go: clutter and puzzles (course 4.2, 4.3) beside [`partial`]; map
 //! networks (5.2) live in [`collection::network`]; functional vector fields
 //! (chapter 6) in `operators::vector_field`; manifold optimisation (3.2) in a `manifold`
 //! folder used by the solvers; a new energy term is one file in [`fmap::energy`]; a new
@@ -39,6 +40,7 @@ pub mod knn;
 pub mod matching;
 pub mod numerics;
 pub mod operators;
+pub mod partial;
 pub mod render;
 pub mod shape;
 pub mod spectral;

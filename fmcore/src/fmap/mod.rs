@@ -12,7 +12,7 @@
 //! * [`flow`]: a point map made continuous by the flow of a vector field on shape 1 that best
 //!   explains C12, `C_T0 exp(D_V) ~ C12` (course section 7.6).
 //!
-//! Partial functional maps (course chapter 4) go into `fmap::partial`.
+//! Partial functional maps (course chapter 4) are in `crate::partial`.
 
 pub mod algebra;
 pub mod convert;
