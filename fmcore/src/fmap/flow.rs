@@ -32,6 +32,7 @@
 //! ([`crate::operators::advection`]): for every vertex y of shape 2, a face and barycentric
 //! coordinates on shape 1, and the nearest corner as the new `p2p_21`.
 
+use crate::numerics::lbfgs;
 use crate::error::{FmError, Result};
 use crate::operators::advection::{Advector, SurfacePoint};
 use crate::operators::vector_field::{self as vf, FaceField, ReducedBasis};
@@ -135,83 +136,22 @@ pub fn fit_flow(c_t0: MatRef<'_, f64>, c12: MatRef<'_, f64>, ops: &[Mat<f64>], o
     // Unit-norm coordinates: a_i = y_i / |D_i| (zero operators stay at 0).
     let norms: Vec<f64> = ops.iter().map(|d| d.norm_l2()).collect();
     let unit: Vec<Mat<f64>> = ops.iter().zip(&norms).map(|(d, &n)| if n > 0.0 { faer::Scale(1.0 / n) * d } else { d.clone() }).collect();
-    let mut evals = 0usize;
-    let mut eval = |y: &[f64]| {
-        evals += 1;
-        energy_and_gradient(c_t0, c12, &unit, y)
-    };
-    let dotv = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
-    let mut y = vec![0.0; b];
-    let (e0, mut g) = eval(&y)?;
-    let mut e = e0;
-    let g0 = dotv(&g, &g).sqrt();
-    let gtol = opts.grad_tol * g0.max(1.0);
+    // Errors at 0 are the caller's (bad shapes); at a trial point (expm overflow) they reject
+    // the step.
+    energy_and_gradient(c_t0, c12, &unit, &vec![0.0; b])?;
     let etol = opts.grad_tol * opts.grad_tol * frob_dot(c12, c12);
-    let mut hist: Vec<(Vec<f64>, Vec<f64>, f64)> = Vec::new();
-    let mut iters = 0;
-    let mut converged = dotv(&g, &g).sqrt() <= gtol || e <= etol;
-    while !converged && iters < opts.max_iters {
-        iters += 1;
-        // Two-loop recursion: p = -H g.
-        let mut q = g.clone();
-        let mut alphas = Vec::with_capacity(hist.len());
-        for (s, t, rho) in hist.iter().rev() {
-            let al = rho * dotv(s, &q);
-            for (qi, ti) in q.iter_mut().zip(t) {
-                *qi -= al * ti;
-            }
-            alphas.push(al);
+    let fg = |y: &[f64], g: &mut [f64]| match energy_and_gradient(c_t0, c12, &unit, y) {
+        Ok((e, gr)) => {
+            g.copy_from_slice(&gr);
+            e
         }
-        let gamma = match hist.last() {
-            Some((s, t, _)) => dotv(s, t) / dotv(t, t),
-            None => 1.0 / dotv(&g, &g).sqrt().max(f64::MIN_POSITIVE),
-        };
-        for qi in q.iter_mut() {
-            *qi *= gamma;
-        }
-        for ((s, t, rho), al) in hist.iter().zip(alphas.iter().rev()) {
-            let be = rho * dotv(t, &q);
-            for (qi, si) in q.iter_mut().zip(s) {
-                *qi += (al - be) * si;
-            }
-        }
-        let mut p: Vec<f64> = q.iter().map(|x| -x).collect();
-        let mut slope = dotv(&g, &p);
-        if !(slope < 0.0) {
-            // Not a descent direction: restart from steepest descent.
-            hist.clear();
-            let gn = dotv(&g, &g).sqrt();
-            p = g.iter().map(|x| -x / gn).collect();
-            slope = dotv(&g, &p);
-        }
-        // Armijo backtracking.
-        let mut step = 1.0;
-        let mut accepted = None;
-        for _ in 0..40 {
-            let trial: Vec<f64> = y.iter().zip(&p).map(|(a, d)| a + step * d).collect();
-            match eval(&trial) {
-                Ok((et, gt)) if et <= e + 1e-4 * step * slope => {
-                    accepted = Some((trial, et, gt));
-                    break;
-                }
-                // Too long a step (expm overflow) or not enough decrease: shorten.
-                _ => step *= 0.5,
-            }
-        }
-        let Some((yn, en, gn)) = accepted else { break };
-        let s: Vec<f64> = yn.iter().zip(&y).map(|(a, b)| a - b).collect();
-        let t: Vec<f64> = gn.iter().zip(&g).map(|(a, b)| a - b).collect();
-        let st = dotv(&s, &t);
-        if st > 1e-16 * dotv(&s, &s).sqrt() * dotv(&t, &t).sqrt() {
-            hist.push((s, t, 1.0 / st));
-            if hist.len() > opts.memory {
-                hist.remove(0);
-            }
-        }
-        let decrease = e - en;
-        (y, e, g) = (yn, en, gn);
-        converged = dotv(&g, &g).sqrt() <= gtol || e <= etol || decrease <= 1e-15 * e0;
-    }
+        Err(_) => f64::INFINITY,
+    };
+    let lopts = lbfgs::Options { max_iter: opts.max_iters, memory: opts.memory };
+    let r = lbfgs::minimize(fg, vec![0.0; b], lopts, |st| {
+        lbfgs::norm(st.g) <= opts.grad_tol * st.g0_norm.max(1.0) || st.f <= etol || st.decrease <= 1e-15 * st.f0
+    });
+    let (y, e0, e, iters, evals, converged) = (r.x, r.f0, r.f, r.n_iter, r.n_eval, r.converged);
     let a = y.iter().zip(&norms).map(|(v, &n)| if n > 0.0 { v / n } else { 0.0 }).collect();
     Ok(FlowFit { a, energy_init: e0, energy: e, iters, evals, converged })
 }

@@ -25,7 +25,7 @@
 //! v-step evaluation, no dense n x n anywhere.
 
 pub mod cstep;
-pub mod lbfgs;
+use crate::numerics::lbfgs;
 pub mod refine;
 pub mod rank;
 pub mod vstep;
@@ -171,7 +171,7 @@ pub fn partial_map(full: &Spectrum, part: &Spectrum, mesh_full: &Mesh, g: MatRef
         // C-step.
         let au: Vec<f64> = full.mass.iter().zip(&u).map(|(m, u)| m * u).collect();
         let ce = CEnergy { a: a.clone(), b: project(phi_m, &au, g), w2: w2.clone(), d: d.clone(), w_data: s, mu1: opt.mu1, mu2: opt.mu2, eps };
-        let rep = lbfgs::minimize(
+        let rep = lbfgs::minimize_gtol(
             |x, gr| ce.eval(x, Some(gr)).total,
             std::mem::take(&mut c),
             1e-6,
@@ -205,7 +205,7 @@ pub fn partial_map(full: &Spectrum, part: &Spectrum, mesh_full: &Mesh, g: MatRef
         ve.mu4 = opt.mu4 * s;
         ve.sigma = opt.sigma;
         ve.eps = eps;
-        let vrep = lbfgs::minimize(|x, gr| ve.eval(x, Some(gr)).total, std::mem::take(&mut v), 1e-8, opt.v_iters);
+        let vrep = lbfgs::minimize_gtol(|x, gr| ve.eval(x, Some(gr)).total, std::mem::take(&mut v), 1e-8, opt.v_iters);
         v = vrep.x;
         let vterms = ve.eval(&v, None);
         u = v.iter().map(|&x| eta(x)).collect();
