@@ -201,12 +201,13 @@ pub fn laplacian(mesh: &Mesh, kind: MassKind) -> Result<Laplacian> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     use crate::shape::primitives::tetrahedron as tetra;
 
-    fn dense(a: &SparseColMat<usize, f64>) -> Vec<Vec<f64>> {
+    /// A sparse matrix as dense rows (tests only).
+    pub(crate) fn dense(a: &SparseColMat<usize, f64>) -> Vec<Vec<f64>> {
         let n = a.nrows();
         let mut d = vec![vec![0.0; n]; n];
         let cp = a.symbolic().col_ptr();

@@ -394,22 +394,11 @@ pub fn robust_laplacian(mesh: &Mesh, mollify: f64) -> Result<(Laplacian, RobustI
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::operators::laplacian::tests::dense;
     use crate::operators::laplacian::{barycentric_mass, cotan_stiffness};
     use crate::shape::geometry::Geometry;
     use crate::shape::primitives::icosphere;
 
-    fn dense(a: &SparseColMat<usize, f64>) -> Vec<Vec<f64>> {
-        let n = a.nrows();
-        let mut d = vec![vec![0.0; n]; n];
-        let cp = a.symbolic().col_ptr();
-        let ri = a.symbolic().row_idx();
-        for j in 0..n {
-            for p in cp[j]..cp[j + 1] {
-                d[ri[p]][j] += a.val()[p];
-            }
-        }
-        d
-    }
 
     fn max_abs_diff(a: &SparseColMat<usize, f64>, b: &SparseColMat<usize, f64>) -> f64 {
         let (da, db) = (dense(a), dense(b));
