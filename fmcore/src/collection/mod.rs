@@ -23,6 +23,10 @@
 //!   A collection against a base shape (Rustamov's exploration): every shape's operators on the
 //!   base's functions, embedded by PCA of the flattened operators, and their Frobenius distances.
 //!
+//! * [`shape_from_operators`] (course section 5.3, Corman et al. 2017): with the same
+//!   connectivity and shape 2's mass and stiffness in the hat basis, its face areas and squared
+//!   edge lengths by two sparse linear systems, and an embedding of that metric.
+//!
 //! * [`network`] (course section 5.2): networks of maps between N shapes, the consistent
 //!   latent basis (Wang, Huang, Guibas 2013) and its canonical form, maps through it for every
 //!   pair, characteristic shape differences, and Consistent ZoomOut (Huang et al. 2020), as
@@ -30,5 +34,6 @@
 
 pub mod network;
 pub mod shape_difference;
+pub mod shape_from_operators;
 
 pub use shape_difference::{ShapeDifference, SdType};

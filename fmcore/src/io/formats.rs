@@ -118,6 +118,44 @@ pub fn laplacian_from_npz(bytes: impl AsRef<[u8]> + Send + Sync + 'static) -> Re
     Ok((Laplacian { stiffness: w, mass, info }, mesh))
 }
 
+/// The full-information shape difference file (`fm-shapediff --hat`): `hat` = [1] (int64, the
+/// flag), shape 2's full FEM mass `M_*` and cotangent stiffness `W_*` (scipy CSC arrays, as in
+/// the Laplacian file) and the shared `faces` (m, 3). The operators `D_A = M1^-1 M2` and
+/// `D_C = W1^+ W2` are implied (see `collection::shape_from_operators`).
+pub fn hat_sd_to_npz(m2: &SparseColMat<usize, f64>, w2: &SparseColMat<usize, f64>, mesh: &Mesh) -> Result<Vec<u8>> {
+    let mut out = NpzOut::new();
+    out.add("hat", npy_i64(&[1], &[1]));
+    add_csc(&mut out, "M", m2);
+    add_csc(&mut out, "W", w2);
+    out.add("faces", npy_i64(&[mesh.n_faces(), 3], &mesh.faces_flat()));
+    out.to_bytes()
+}
+
+/// Read a full-information shape difference file: (M2, W2, faces as stored).
+pub fn hat_sd_from_npz(bytes: impl AsRef<[u8]> + Send + Sync + 'static) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>, Vec<[usize; 3]>)> {
+    let mut z = NpzIn::from_bytes(bytes)?;
+    match z.i64("hat")? {
+        Some(h) if h.data == [1] => {}
+        Some(_) => return Err(FmError::input("'hat' must be [1]")),
+        None => return Err(FmError::input("not a full-information shape difference (no 'hat' flag; write it with fm-shapediff --hat)")),
+    }
+    let m = read_csc(&mut z, "M")?;
+    let w = read_csc(&mut z, "W")?;
+    let f = z.req_i64("faces")?;
+    if f.ndim() != 2 || f.shape[1] != 3 {
+        return Err(FmError::input("'faces' must be (m, 3)"));
+    }
+    let n = m.nrows();
+    let mut faces = Vec::with_capacity(f.shape[0]);
+    for c in f.data.chunks_exact(3) {
+        if c.iter().any(|&v| v < 0 || v as usize >= n) {
+            return Err(FmError::input(format!("'faces' has a vertex index out of range (0..{n})")));
+        }
+        faces.push([c[0] as usize, c[1] as usize, c[2] as usize]);
+    }
+    Ok((m, w, faces))
+}
+
 /// The spectrum file (`fm-eigs`): see the module docs for its arrays.
 impl Spectrum {
     pub fn to_npz(&self) -> Result<Vec<u8>> {

@@ -1,0 +1,330 @@
+//! Shape from operators, full-information mode (course section 5.3 "Reconstruction"; Corman,
+//! Solomon, Ben-Chen, Guibas, Ovsjanikov 2017, "Functional Characterization of Intrinsic and
+//! Extrinsic Geometry"; Boscaini et al. 2015).
+//!
+//! Shape 2 shares shape 1's connectivity F (n vertices, m faces, E undirected edges) and is known
+//! only through its operators in the hat basis: the full (Galerkin) FEM mass `M2` and the cotangent
+//! stiffness `W2`. Its shape differences against shape 1 are then implied:
+//! `D_A = M1^-1 M2` and `D_C = W1^+ W2` (dense n x n, so they are never formed: the full-information
+//! SD file stores `M2` and `W2` themselves, see [`crate::io::formats::hat_sd_to_npz`]).
+//!
+//! The metric of shape 2 comes back from two sparse linear systems, exact up to round-off:
+//!
+//! 1. **Face areas** `A_f` from the mass. For an edge ij with faces f (and g when interior),
+//!    `M2_ij = (A_f + A_g) / 12` (one term on a boundary edge): E equations in m unknowns. The
+//!    diagonal `M2_ii = sum_{f at i} A_f / 6` gives n more, which keep the system of full rank
+//!    when the dual graph is bipartite (then the edge equations alone have the null vector +-1).
+//! 2. **Squared edge lengths** `x_e` from the stiffness and the areas. In a face f with edges
+//!    e, e', e'', the cotangent of the corner opposite e is `cot_f(e) = (x_e' + x_e'' - x_e) / (4 A_f)`,
+//!    and `W2_ij = -(cot_f(e) + cot_g(e)) / 2` on the edge e = ij: linear in x, E equations in E
+//!    unknowns. Each row is scaled by `4 / sum_f 1/A_f` (coefficients of order 1).
+//!
+//! Both are solved in least squares by the normal equations (sparse Cholesky,
+//! [`crate::numerics::cholesky`]) with two steps of iterative refinement on the original rows.
+//!
+//! An embedding of the recovered metric: vertex positions p minimising
+//! `sum_e (|p_i - p_j|^2 - x_e)^2 / sum_e x_e^2` by L-BFGS ([`crate::numerics::lbfgs`]) from shape
+//! 1's positions.
+
+use crate::error::{FmError, Result};
+use crate::numerics::cholesky::SparseCholesky;
+use crate::shape::mesh::Mesh;
+use faer::sparse::{SparseColMat, Triplet};
+use faer::Mat;
+
+/// The undirected edges of a mesh and their incidence with the faces.
+#[derive(Debug, Clone)]
+pub struct EdgeTopology {
+    /// Each undirected edge once, `i < j`, sorted lexicographically.
+    pub edges: Vec<[usize; 2]>,
+    /// For every face, the edge opposite each of its three corners.
+    pub face_edges: Vec<[usize; 3]>,
+    /// For every edge, its faces (one or two) as (face, corner opposite the edge).
+    pub edge_faces: Vec<Vec<(usize, usize)>>,
+}
+
+impl EdgeTopology {
+    /// The edges of `mesh`; error on an edge with more than two faces.
+    pub fn new(mesh: &Mesh) -> Result<Self> {
+        let mut edges: Vec<[usize; 2]> = Vec::with_capacity(mesh.n_faces() * 3);
+        for f in &mesh.faces {
+            for k in 0..3 {
+                let (a, b) = (f[(k + 1) % 3], f[(k + 2) % 3]);
+                edges.push([a.min(b), a.max(b)]);
+            }
+        }
+        edges.sort_unstable();
+        edges.dedup();
+        let mut face_edges = Vec::with_capacity(mesh.n_faces());
+        let mut edge_faces = vec![Vec::new(); edges.len()];
+        for (fi, f) in mesh.faces.iter().enumerate() {
+            let mut fe = [0; 3];
+            for k in 0..3 {
+                let (a, b) = (f[(k + 1) % 3], f[(k + 2) % 3]);
+                let e = edges.binary_search(&[a.min(b), a.max(b)]).expect("edge listed");
+                fe[k] = e;
+                edge_faces[e].push((fi, k));
+            }
+            face_edges.push(fe);
+        }
+        if let Some(e) = edge_faces.iter().position(|v| v.len() > 2) {
+            let [i, j] = edges[e];
+            return Err(FmError::input(format!("edge {i}-{j} has {} faces (the mesh must be manifold)", edge_faces[e].len())));
+        }
+        Ok(EdgeTopology { edges, face_edges, edge_faces })
+    }
+
+    /// Squared edge lengths of a mesh with this connectivity.
+    pub fn squared_lengths(&self, mesh: &Mesh) -> Vec<f64> {
+        self.edges
+            .iter()
+            .map(|&[i, j]| {
+                let (p, q) = (mesh.vertices[i], mesh.vertices[j]);
+                (0..3).map(|c| (p[c] - q[c]) * (p[c] - q[c])).sum()
+            })
+            .collect()
+    }
+}
+
+/// The metric of shape 2: face areas and squared edge lengths (in [`EdgeTopology::edges`] order).
+#[derive(Debug, Clone)]
+pub struct RecoveredMetric {
+    pub areas: Vec<f64>,
+    pub squared_lengths: Vec<f64>,
+}
+
+/// Off-diagonal entry (i < j) and diagonal lookups of a symmetric CSC matrix (upper or lower
+/// triangle read, whichever is stored; both must agree when both are).
+fn entry(a: &SparseColMat<usize, f64>, i: usize, j: usize) -> f64 {
+    let cp = a.symbolic().col_ptr();
+    let ri = &a.symbolic().row_idx()[cp[j]..cp[j + 1]];
+    let v = &a.val()[cp[j]..cp[j + 1]];
+    match ri.binary_search(&i) {
+        Ok(p) => v[p],
+        Err(_) => {
+            // Row indices of a faer CSC are sorted, but fall back to a scan to be safe.
+            ri.iter().position(|&r| r == i).map_or(0.0, |p| v[p])
+        }
+    }
+}
+
+fn sym_entry(a: &SparseColMat<usize, f64>, i: usize, j: usize) -> f64 {
+    let (u, l) = (entry(a, i, j), entry(a, j, i));
+    if u != 0.0 {
+        u
+    } else {
+        l
+    }
+}
+
+/// Least squares `min |C x - r|` for sparse rows (cols, values), by the normal equations and
+/// two steps of iterative refinement.
+fn sparse_lsq(ncols: usize, rows: &[Vec<(usize, f64)>], rhs: &[f64], what: &str) -> Result<Vec<f64>> {
+    let mut t = Vec::new();
+    for row in rows {
+        for &(a, va) in row {
+            for &(b, vb) in row {
+                t.push(Triplet::new(a, b, va * vb));
+            }
+        }
+    }
+    let ntn = SparseColMat::try_new_from_triplets(ncols, ncols, &t).map_err(|e| FmError::numeric(format!("{what}: {e:?}")))?;
+    let chol = SparseCholesky::factor(&ntn).map_err(|e| FmError::numeric(format!("{what}: the system is singular ({e})")))?;
+    let ct = |r: &[f64]| {
+        let mut b = Mat::<f64>::zeros(ncols, 1);
+        for (row, &ri) in rows.iter().zip(r) {
+            for &(a, va) in row {
+                b[(a, 0)] += va * ri;
+            }
+        }
+        b
+    };
+    let mut b = ct(rhs);
+    chol.solve_in_place(b.as_mut());
+    let mut x: Vec<f64> = (0..ncols).map(|i| b[(i, 0)]).collect();
+    for _ in 0..2 {
+        let res: Vec<f64> = rows.iter().zip(rhs).map(|(row, &ri)| ri - row.iter().map(|&(a, va)| va * x[a]).sum::<f64>()).collect();
+        let mut d = ct(&res);
+        chol.solve_in_place(d.as_mut());
+        for (i, xi) in x.iter_mut().enumerate() {
+            *xi += d[(i, 0)];
+        }
+    }
+    if x.iter().any(|v| !v.is_finite()) {
+        return Err(FmError::numeric(format!("{what}: non-finite solution")));
+    }
+    Ok(x)
+}
+
+fn check_square(a: &SparseColMat<usize, f64>, n: usize, name: &str) -> Result<()> {
+    if a.nrows() != n || a.ncols() != n {
+        return Err(FmError::input(format!("{name} is {}x{} but the mesh has {n} vertices", a.nrows(), a.ncols())));
+    }
+    Ok(())
+}
+
+/// Face areas from the full FEM mass matrix `m2` (n x n) of a shape with connectivity `topo`
+/// (module docs, system 1).
+pub fn areas_from_mass(mesh: &Mesh, topo: &EdgeTopology, m2: &SparseColMat<usize, f64>) -> Result<Vec<f64>> {
+    let n = mesh.n_vertices();
+    check_square(m2, n, "the mass matrix")?;
+    let mut rows = Vec::with_capacity(topo.edges.len() + n);
+    let mut rhs = Vec::with_capacity(topo.edges.len() + n);
+    for (e, &[i, j]) in topo.edges.iter().enumerate() {
+        rows.push(topo.edge_faces[e].iter().map(|&(f, _)| (f, 1.0)).collect());
+        rhs.push(12.0 * sym_entry(m2, i, j));
+    }
+    let mut at: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+    for (f, face) in mesh.faces.iter().enumerate() {
+        for &v in face {
+            at[v].push((f, 1.0));
+        }
+    }
+    for (i, r) in at.into_iter().enumerate() {
+        if !r.is_empty() {
+            rows.push(r);
+            rhs.push(6.0 * entry(m2, i, i));
+        }
+    }
+    sparse_lsq(mesh.n_faces(), &rows, &rhs, "face areas from the mass")
+}
+
+/// Squared edge lengths from the cotangent stiffness `w2` and the face areas (module docs,
+/// system 2).
+pub fn lengths_from_stiffness(mesh: &Mesh, topo: &EdgeTopology, w2: &SparseColMat<usize, f64>, areas: &[f64]) -> Result<Vec<f64>> {
+    check_square(w2, mesh.n_vertices(), "the stiffness matrix")?;
+    if let Some(f) = areas.iter().position(|&a| !(a > 0.0)) {
+        return Err(FmError::numeric(format!("face {f} has a non-positive recovered area ({:e})", areas[f])));
+    }
+    let ne = topo.edges.len();
+    let mut rows = Vec::with_capacity(ne);
+    let mut rhs = Vec::with_capacity(ne);
+    for (e, &[i, j]) in topo.edges.iter().enumerate() {
+        let inv: f64 = topo.edge_faces[e].iter().map(|&(f, _)| 1.0 / areas[f]).sum();
+        let s = 4.0 / inv;
+        let mut row: Vec<(usize, f64)> = Vec::with_capacity(5);
+        for &(f, k) in &topo.edge_faces[e] {
+            let c = s / (4.0 * areas[f]);
+            let fe = topo.face_edges[f];
+            row.push((fe[k], -c));
+            row.push((fe[(k + 1) % 3], c));
+            row.push((fe[(k + 2) % 3], c));
+        }
+        rows.push(row);
+        rhs.push(-2.0 * s * sym_entry(w2, i, j));
+    }
+    sparse_lsq(ne, &rows, &rhs, "edge lengths from the stiffness")
+}
+
+/// Both systems: the metric of the shape whose operators are `m2`, `w2` on `mesh`'s connectivity.
+pub fn recover_metric(mesh: &Mesh, topo: &EdgeTopology, m2: &SparseColMat<usize, f64>, w2: &SparseColMat<usize, f64>) -> Result<RecoveredMetric> {
+    let areas = areas_from_mass(mesh, topo, m2)?;
+    let squared_lengths = lengths_from_stiffness(mesh, topo, w2, &areas)?;
+    Ok(RecoveredMetric { areas, squared_lengths })
+}
+
+/// Outcome of [`embed`].
+#[derive(Debug, Clone)]
+pub struct Embedding {
+    pub mesh: Mesh,
+    /// Final energy `sum_e (|p_i - p_j|^2 - x_e)^2 / sum_e x_e^2`.
+    pub energy: f64,
+    pub iterations: usize,
+}
+
+/// Vertex positions whose squared edge lengths match `x` in least squares, by L-BFGS from
+/// `mesh`'s positions (module docs).
+pub fn embed(mesh: &Mesh, topo: &EdgeTopology, x: &[f64], max_iter: usize) -> Result<Embedding> {
+    if x.len() != topo.edges.len() {
+        return Err(FmError::input(format!("{} squared lengths for {} edges", x.len(), topo.edges.len())));
+    }
+    let norm: f64 = x.iter().map(|v| v * v).sum::<f64>().max(f64::MIN_POSITIVE);
+    let edges = &topo.edges;
+    let fg = |p: &[f64], g: &mut [f64]| {
+        g.iter_mut().for_each(|v| *v = 0.0);
+        let mut f = 0.0;
+        for (&[i, j], &xe) in edges.iter().zip(x) {
+            let d = [p[3 * i] - p[3 * j], p[3 * i + 1] - p[3 * j + 1], p[3 * i + 2] - p[3 * j + 2]];
+            let r = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] - xe;
+            f += r * r;
+            for c in 0..3 {
+                let gc = 4.0 * r * d[c] / norm;
+                g[3 * i + c] += gc;
+                g[3 * j + c] -= gc;
+            }
+        }
+        f / norm
+    };
+    let x0 = mesh.vertices_flat();
+    // Gradient tolerance relative to the typical edge length (the energy is dimensionless).
+    let h = (x.iter().sum::<f64>() / x.len().max(1) as f64).sqrt();
+    let gtol = 1e-12 / h.max(f64::MIN_POSITIVE);
+    let rep = crate::numerics::lbfgs::minimize(
+        fg,
+        x0,
+        crate::numerics::lbfgs::Options { max_iter, memory: 20 },
+        |s| s.g.iter().fold(0.0f64, |m, v| m.max(v.abs())) <= gtol || s.f <= 1e-24,
+    );
+    let vertices = rep.x.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    Ok(Embedding { mesh: Mesh::new(vertices, mesh.faces.clone()), energy: rep.f, iterations: rep.n_iter })
+}
+
+/// Whether two meshes have the same vertex count and the same faces (in order).
+pub fn same_connectivity(a: &Mesh, b: &Mesh) -> bool {
+    a.n_vertices() == b.n_vertices() && a.faces == b.faces
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::operators::laplacian::{cotan_stiffness, full_mass};
+    use crate::shape::Geometry;
+
+    fn bumpy_sphere_level(l: usize) -> Mesh {
+        let m = crate::shape::primitives::icosphere(l);
+        let v = m.vertices.iter().map(|p| [p[0] * (1.0 + 0.3 * p[2] * p[2]), p[1] * 0.8, p[2] + 0.1 * p[0] * p[1]]).collect();
+        Mesh::new(v, m.faces.clone())
+    }
+
+    #[test]
+    fn shape_from_operators_recovers_the_metric() {
+        let m1 = crate::shape::primitives::icosphere(3);
+        let m2 = bumpy_sphere_level(3);
+        let g2 = Geometry::new(&m2);
+        let (mm, ww) = (full_mass(&g2), cotan_stiffness(&g2));
+        let topo = EdgeTopology::new(&m1).unwrap();
+        let r = recover_metric(&m1, &topo, &mm, &ww).unwrap();
+        let truth = topo.squared_lengths(&m2);
+        let err = r.squared_lengths.iter().zip(&truth).map(|(a, b)| ((a - b) / b).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-10, "squared lengths relative error {err:e}");
+        let aerr = r.areas.iter().zip(g2.face_areas()).map(|(a, b)| ((a - b) / b).abs()).fold(0.0, f64::max);
+        assert!(aerr < 1e-10, "areas relative error {aerr:e}");
+    }
+
+    #[test]
+    fn shape_from_operators_scaled_copy_and_sizes() {
+        let m1 = crate::shape::primitives::icosphere(2);
+        let m2 = m1.scaled(2.0);
+        let g2 = Geometry::new(&m2);
+        let topo = EdgeTopology::new(&m1).unwrap();
+        let r = recover_metric(&m1, &topo, &full_mass(&g2), &cotan_stiffness(&g2)).unwrap();
+        let x1 = topo.squared_lengths(&m1);
+        let err = r.squared_lengths.iter().zip(&x1).map(|(a, b)| (a / (4.0 * b) - 1.0).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-10, "{err:e}");
+        let small = crate::shape::primitives::icosphere(1);
+        let gs = Geometry::new(&small);
+        assert!(recover_metric(&m1, &topo, &full_mass(&gs), &cotan_stiffness(&gs)).is_err());
+    }
+
+    #[test]
+    fn shape_from_operators_embedding_matches_lengths() {
+        let m1 = crate::shape::primitives::icosphere(2);
+        let m2 = bumpy_sphere_level(2);
+        let topo = EdgeTopology::new(&m1).unwrap();
+        let x = topo.squared_lengths(&m2);
+        let e = embed(&m1, &topo, &x, 5000).unwrap();
+        let got = topo.squared_lengths(&e.mesh);
+        let err = got.iter().zip(&x).map(|(a, b)| ((a / b).sqrt() - 1.0).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-2, "edge length error {err:e}");
+    }
+}
