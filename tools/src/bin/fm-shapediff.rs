@@ -60,6 +60,11 @@ struct Args {
     /// spectral (through C12) or semican (shape 2 in its hat basis; needs --p2p).
     #[arg(long = "type", default_value = "spectral", value_name = "TYPE")]
     sd_type: SdType,
+    /// Full information: S1 and S2 are meshes with the same faces; SD.npz stores shape 2's full FEM
+    /// mass and cotangent stiffness (hat basis; D_A = M1^-1 M2 and D_C = W1^+ W2 implied), for
+    /// fm-shape-from-sd.
+    #[arg(long, conflicts_with_all = ["c12", "p2p", "collection"])]
+    hat: bool,
     /// Collection mode: a list of spectra (one a line).
     #[arg(long, value_name = "SHAPES.txt", requires = "maps", conflicts_with_all = ["s1", "s2", "c12", "p2p"])]
     collection: Option<String>,
@@ -107,6 +112,9 @@ fn body(a: &Args) -> Result<()> {
     if a.k == Some(0) || a.k2 == Some(0) {
         return Err(FmError::usage("-k and --k2 must be at least 1"));
     }
+    if a.hat {
+        return hat(a);
+    }
     if let Some(list) = &a.collection {
         return collection(a, list, a.maps.as_deref().unwrap_or("."));
     }
@@ -152,6 +160,29 @@ fn body(a: &Args) -> Result<()> {
         sd::compute_sd(&s1, &s2, Some(k1), a.k2, Some(p.as_slice()), a.sd_type)?
     };
     Outputs::with(|o| o.add_bytes(out, sd_npz(&d)?))
+}
+
+/// `--hat`: shape 2's full mass and stiffness on the shared faces.
+fn hat(a: &Args) -> Result<()> {
+    let (Some(p1), Some(p2)) = (&a.s1, &a.s2) else {
+        return Err(FmError::usage("--hat needs two meshes: MESH1 MESH2"));
+    };
+    let (m1, m2) = (fmtools::read_mesh(p1)?, fmtools::read_mesh(p2)?);
+    if !fmcore::collection::shape_from_operators::same_connectivity(&m1, &m2) {
+        return Err(FmError::input(format!(
+            "{}: its faces differ from those of {} ({} vertices, {} faces against {}, {}; --hat needs the same connectivity)",
+            display_name(p2),
+            display_name(p1),
+            m2.n_vertices(),
+            m2.n_faces(),
+            m1.n_vertices(),
+            m1.n_faces()
+        )));
+    }
+    let g2 = fmcore::Geometry::new(&m2);
+    let (mm, ww) = (fmcore::operators::laplacian::full_mass(&g2), fmcore::operators::laplacian::cotan_stiffness(&g2));
+    let bytes = fmcore::io::formats::hat_sd_to_npz(&mm, &ww, &m1)?;
+    Outputs::with(|o| o.add_bytes(a.output.as_deref(), bytes))
 }
 
 /// Operators of C12 (read from `cp`), truncated to k2 x k1 when asked; checked against the spectra.

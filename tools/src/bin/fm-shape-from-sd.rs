@@ -1,0 +1,108 @@
+//! fm-shape-from-sd: shape from operators, full-information mode (course section 5.3; Corman et
+//! al. 2017). From shape 1's mesh and a `fm-shapediff --hat` file (shape 2's full FEM mass and
+//! cotangent stiffness on the same faces): the face areas and squared edge lengths of shape 2 by
+//! two sparse linear systems, and optionally an embedding of that metric. The maths is in
+//! fmcore::collection::shape_from_operators.
+
+use clap::Parser;
+use fmcore::collection::shape_from_operators::{self as sfo, EdgeTopology};
+use fmcore::error::{FmError, Result};
+use fmcore::io::npy::{npy_f64, npy_i64, NpzOut};
+use fmtools::{check_outputs, display_name, read_bytes, read_mesh, CommonArgs, Outputs};
+
+const TOOL: &str = "fm-shape-from-sd";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "fm-shape-from-sd",
+    version,
+    about = "Shape from operators (full information): the metric of shape 2 from its mass and stiffness on shape 1's faces",
+    long_about = "Shape from operators, full-information mode (course 5.3; Corman et al. 2017). SD.npz \
+(from fm-shapediff --hat) holds shape 2's full FEM mass M2 and cotangent stiffness W2 in the hat basis \
+of the faces of MESH1 (D_A = M1^-1 M2 and D_C = W1^+ W2 are implied). The face areas come from M2's \
+entries (M2_ij = (A_f + A_g)/12, M2_ii = sum A_f / 6; least squares), then the squared edge lengths x \
+from W2_ij = -(cot_f + cot_g)/2 with cot_f(e) = (x_e' + x_e'' - x_e)/(4 A_f) (E linear equations), \
+both by the normal equations and a sparse Cholesky. With -o, an embedding: vertex positions minimising \
+sum_e (|p_i - p_j|^2 - x_e)^2 by L-BFGS from MESH1's positions.",
+    after_help = "Examples:\n  \
+fm-shapediff --hat a.off b.off -o sd.npz\n  \
+fm-shape-from-sd a.off sd.npz --lengths-out lengths.npz -o b_rec.off\n\n\
+Outputs: L.npz with `edges` (E, 2) int64 (each undirected edge once, i < j, sorted), `lengths` (E,) \
+f8 edge lengths, `squared_lengths` (E,) f8, `areas` (m,) f8 face areas; OUT: the embedding (OFF, \
+OBJ or PLY from the extension) with MESH1's faces."
+)]
+struct Args {
+    /// Shape 1's mesh (its faces are shape 2's).
+    mesh1: String,
+    /// Full-information shape difference (fm-shapediff --hat).
+    sd: String,
+    /// The recovered metric as .npz (edges, lengths, squared_lengths, areas).
+    #[arg(long, value_name = "L.npz")]
+    lengths_out: Option<String>,
+    /// An embedding of the recovered metric as a mesh.
+    #[arg(short, long, value_name = "OUT.off")]
+    output: Option<String>,
+    /// L-BFGS iterations of the embedding.
+    #[arg(long, default_value_t = 5000, value_name = "N")]
+    iters: usize,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn main() {
+    fmtools::main(TOOL, |a: &Args| &a.common, body)
+}
+
+fn body(a: &Args) -> Result<()> {
+    if a.lengths_out.is_none() && a.output.is_none() {
+        return Err(FmError::usage("give --lengths-out L.npz and/or -o OUT.off"));
+    }
+    check_outputs(&[a.lengths_out.as_deref(), a.output.as_deref()])?;
+    let mesh = read_mesh(&a.mesh1)?;
+    let (m2, w2, faces) = fmcore::io::formats::hat_sd_from_npz(read_bytes(&a.sd)?).map_err(|e| e.context(display_name(&a.sd)))?;
+    if m2.nrows() != mesh.n_vertices() || w2.nrows() != mesh.n_vertices() {
+        return Err(FmError::input(format!(
+            "{}: the operators are {}x{} but {} has {} vertices",
+            display_name(&a.sd),
+            m2.nrows(),
+            m2.ncols(),
+            display_name(&a.mesh1),
+            mesh.n_vertices()
+        )));
+    }
+    if faces != mesh.faces {
+        return Err(FmError::input(format!("{}: its faces differ from those of {} (the same connectivity is needed)", display_name(&a.sd), display_name(&a.mesh1))));
+    }
+    let t0 = std::time::Instant::now();
+    let topo = EdgeTopology::new(&mesh)?;
+    let r = sfo::recover_metric(&mesh, &topo, &m2, &w2)?;
+    let t_lin = t0.elapsed().as_secs_f64();
+    let emb = match &a.output {
+        Some(_) => {
+            let t1 = std::time::Instant::now();
+            let e = sfo::embed(&mesh, &topo, &r.squared_lengths, a.iters)?;
+            if !a.common.quiet {
+                eprintln!("{TOOL}: metric in {t_lin:.2} s; embedding: energy {:.3e} after {} iterations ({:.2} s)", e.energy, e.iterations, t1.elapsed().as_secs_f64());
+            }
+            Some(e)
+        }
+        None => None,
+    };
+    Outputs::with(|o| {
+        if let Some(p) = &a.lengths_out {
+            let ne = topo.edges.len();
+            let e: Vec<i64> = topo.edges.iter().flat_map(|&[i, j]| [i as i64, j as i64]).collect();
+            let l: Vec<f64> = r.squared_lengths.iter().map(|x| x.max(0.0).sqrt()).collect();
+            let mut z = NpzOut::new();
+            z.add("edges", npy_i64(&[ne, 2], &e));
+            z.add("lengths", npy_f64(&[ne], &l));
+            z.add("squared_lengths", npy_f64(&[ne], &r.squared_lengths));
+            z.add("areas", npy_f64(&[r.areas.len()], &r.areas));
+            o.add_bytes(Some(p), z.to_bytes()?)?;
+        }
+        if let (Some(p), Some(e)) = (&a.output, &emb) {
+            o.add_bytes(Some(p), fmcore::io::mesh::write_mesh(&e.mesh, p))?;
+        }
+        Ok(())
+    })
+}
