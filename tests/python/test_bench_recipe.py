@@ -8,7 +8,9 @@ mean error must be the staged run's: the same tools on the same meshes, only the
 the per-shape tools differs, which moves eigenvector entries by about 1e-11).
 """
 import json
+import os
 import subprocess
+import tempfile
 
 import numpy as np
 
@@ -17,8 +19,13 @@ from conftest import ROOT
 A, B = "tr_reg_000", "tr_reg_001"
 
 
+# The recipe records every run in bench/results/; the test's runs go to a scratch folder instead.
+RESULTS = tempfile.mkdtemp(prefix="fmtools-bench-results-")
+
+
 def make(*args, **kw):
-    return subprocess.run(["make", "--no-print-directory", *args], cwd=ROOT, capture_output=True, text=True, **kw)
+    env = dict(os.environ, BENCH_RESULTS=RESULTS)
+    return subprocess.run(["make", "--no-print-directory", *args], cwd=ROOT, capture_output=True, text=True, env=env, **kw)
 
 
 def test_bench_keeps_intermediates_and_times_the_pair_end_to_end(tmp_path):
