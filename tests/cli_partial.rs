@@ -21,7 +21,7 @@ const ZOOM: &str = env!("CARGO_BIN_EXE_fm-zoomout");
 const EVAL: &str = env!("CARGO_BIN_EXE_fm-eval");
 
 fn faust_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/faust_6890")
+    common::shared_data("faust_6890")
 }
 
 /// Keep the vertices with y above `t`, the faces whose three vertices are kept; reindex.

@@ -7,6 +7,9 @@
 //! - SIGTERM/SIGINT while an output's temporary exists remove it, and the tool ends by the signal;
 //! - two tools writing one path at once leave one of the two complete files.
 
+mod common;
+
+use common::tmpdir;
 use std::io::Read;
 use std::os::unix::fs::FileTypeExt;
 use std::os::unix::process::ExitStatusExt;
@@ -18,12 +21,6 @@ const EIGS: &str = env!("CARGO_BIN_EXE_fm-eigs");
 const TRANSFER: &str = env!("CARGO_BIN_EXE_fm-transfer");
 const RENDER: &str = env!("CARGO_BIN_EXE_fm-render");
 
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fm-pipes-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn names(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
@@ -35,47 +32,12 @@ fn temporaries(dir: &Path) -> Vec<String> {
     names(dir).into_iter().filter(|n| n.contains(".tmp")).collect()
 }
 
-/// A unit icosphere with `s` subdivisions (10 4^s + 2 vertices) as OFF.
+/// The unit icosphere with `s` subdivisions (10 4^s + 2 vertices) as OFF.
 fn sphere_off(dir: &Path, s: usize) -> (PathBuf, usize) {
-    let t = (1.0 + 5f64.sqrt()) / 2.0;
-    let norm = |p: [f64; 3]| {
-        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-        [p[0] / r, p[1] / r, p[2] / r]
-    };
-    let mut v: Vec<[f64; 3]> = [
-        [-1.0, t, 0.0], [1.0, t, 0.0], [-1.0, -t, 0.0], [1.0, -t, 0.0],
-        [0.0, -1.0, t], [0.0, 1.0, t], [0.0, -1.0, -t], [0.0, 1.0, -t],
-        [t, 0.0, -1.0], [t, 0.0, 1.0], [-t, 0.0, -1.0], [-t, 0.0, 1.0],
-    ]
-    .iter()
-    .map(|&p| norm(p))
-    .collect();
-    let mut f: Vec<[usize; 3]> = vec![
-        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
-        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
-    ];
-    for _ in 0..s {
-        let mut mid = std::collections::HashMap::new();
-        let mut nf = Vec::new();
-        for &[a, b, c] in &f {
-            let mut m = |x: usize, y: usize| {
-                *mid.entry((x.min(y), x.max(y))).or_insert_with(|| {
-                    let (p, q) = (v[x], v[y]);
-                    v.push(norm([p[0] + q[0], p[1] + q[1], p[2] + q[2]]));
-                    v.len() - 1
-                })
-            };
-            let (ab, bc, ca) = (m(a, b), m(b, c), m(c, a));
-            nf.extend_from_slice(&[[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-        }
-        f = nf;
-    }
-    let mut txt = format!("OFF\n{} {} 0\n", v.len(), f.len());
-    v.iter().for_each(|p| txt += &format!("{} {} {}\n", p[0], p[1], p[2]));
-    f.iter().for_each(|t| txt += &format!("3 {} {} {}\n", t[0], t[1], t[2]));
+    let m = fmcore::shape::primitives::icosphere(s);
     let p = dir.join(format!("sphere{s}.off"));
-    std::fs::write(&p, txt).unwrap();
-    (p, v.len())
+    common::write_mesh_off(&p, &m);
+    (p, m.n_vertices())
 }
 
 fn one_line_error(stderr: &[u8], tool: &str, needle: &str) {

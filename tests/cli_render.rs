@@ -2,17 +2,14 @@
 //! corners, front and back views of an asymmetric mesh differ, the identity map on one mesh gives
 //! two identical panels, the PNG has the stated size, and bad inputs give one-line errors.
 
+mod common;
+
+use common::tmpdir;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_fm-render");
 
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fm-render-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn run(args: &[&str]) -> (i32, String) {
     let o = Command::new(BIN).args(args).output().unwrap();
@@ -48,40 +45,11 @@ fn px(img: &(usize, usize, Vec<u8>), x: usize, y: usize) -> [u8; 3] {
     [img.2[i], img.2[i + 1], img.2[i + 2]]
 }
 
-/// A unit icosphere (2 subdivisions) as OFF, written by hand (the test needs no fmcore).
+/// The unit icosphere (2 subdivisions) as OFF.
 fn sphere_off(dir: &Path) -> PathBuf {
-    let t = (1.0 + 5f64.sqrt()) / 2.0;
-    let mut v: Vec<[f64; 3]> = vec![
-        [-1.0, t, 0.0], [1.0, t, 0.0], [-1.0, -t, 0.0], [1.0, -t, 0.0],
-        [0.0, -1.0, t], [0.0, 1.0, t], [0.0, -1.0, -t], [0.0, 1.0, -t],
-        [t, 0.0, -1.0], [t, 0.0, 1.0], [-t, 0.0, -1.0], [-t, 0.0, 1.0],
-    ];
-    let norm = |p: [f64; 3]| {
-        let r = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-        [p[0] / r, p[1] / r, p[2] / r]
-    };
-    v.iter_mut().for_each(|p| *p = norm(*p));
-    let mut f: Vec<[usize; 3]> = vec![
-        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
-        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
-    ];
-    for _ in 0..2 {
-        let mut mid = std::collections::HashMap::new();
-        let mut nf = Vec::new();
-        for &[a, b, c] in &f {
-            let mut m = |x: usize, y: usize| {
-                *mid.entry((x.min(y), x.max(y))).or_insert_with(|| {
-                    let (p, q) = (v[x], v[y]);
-                    v.push(norm([p[0] + q[0], p[1] + q[1], p[2] + q[2]]));
-                    v.len() - 1
-                })
-            };
-            let (ab, bc, ca) = (m(a, b), m(b, c), m(c, a));
-            nf.extend_from_slice(&[[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
-        }
-        f = nf;
-    }
-    write_off(dir, "sphere.off", &v, &f)
+    let p = dir.join("sphere.off");
+    common::write_mesh_off(&p, &fmcore::shape::primitives::icosphere(2));
+    p
 }
 
 fn write_off(dir: &Path, name: &str, v: &[[f64; 3]], f: &[[usize; 3]]) -> PathBuf {

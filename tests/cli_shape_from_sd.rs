@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{assert_one_line_error, load_mesh, run_code, tmpdir, tool_name, write_mesh_off};
+use common::{assert_one_line_error, load_mesh, run_code, shared_data, tmpdir, tool_name, write_mesh_off};
 use fmcore::collection::shape_from_operators::EdgeTopology;
 use fmcore::io::npy::NpzIn;
 use fmcore::Mesh;
@@ -15,7 +15,6 @@ use std::path::Path;
 
 const SFO: &str = env!("CARGO_BIN_EXE_fm-shape-from-sd");
 const SD: &str = env!("CARGO_BIN_EXE_fm-shapediff");
-const FAUST: &str = "/work/shared/data/faust_6890";
 
 fn ok(bin: &str, args: &[&str]) -> String {
     let (code, _, err) = run_code(bin, args);
@@ -44,9 +43,10 @@ fn max_rel(a: &[f64], b: &[f64]) -> f64 {
 
 #[test]
 fn faust_000_to_010_full_information() {
-    let (p1, p2) = (format!("{FAUST}/tr_reg_000.off"), format!("{FAUST}/tr_reg_010.off"));
+    let faust = shared_data("faust_6890");
+    let (p1, p2) = (faust.join("tr_reg_000.off").display().to_string(), faust.join("tr_reg_010.off").display().to_string());
     if !Path::new(&p1).exists() || !Path::new(&p2).exists() {
-        eprintln!("skipped: {FAUST} is absent");
+        eprintln!("skipped: {} is absent", faust.display());
         return;
     }
     let d = tmpdir("faust");

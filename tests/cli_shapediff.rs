@@ -7,6 +7,8 @@
 //! - the collection mode (shapes, PCA, distances);
 //! - bad input: one-line errors naming the file, non-zero exit, no panic.
 
+mod common;
+
 use faer::Mat;
 use fmcore::io::npy::NpzIn;
 use fmcore::Spectrum;
@@ -136,7 +138,7 @@ fn analytic_scaling_gives_s2_identity_and_identity() {
 }
 
 fn shared() -> Option<PathBuf> {
-    let d = root().parent().unwrap().join("shared/data");
+    let d = common::shared_data("");
     if d.join("lps_faust_multires").exists() && d.join("faust_6890").exists() {
         Some(d)
     } else {

@@ -23,6 +23,11 @@ pub const MESH1: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/faust_r/tr
 /// Outputs recorded before the fmcore refactor (see `tests/golden/README.md`).
 pub const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/golden");
 
+/// A path in the benchmark data beside the checkout (`../shared/data/REL`), present or not.
+pub fn shared_data(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data").join(rel)
+}
+
 /// A file in the bundled `data/` folder.
 pub fn data_path(rel: &str) -> PathBuf {
     Path::new(DATA).join(rel)

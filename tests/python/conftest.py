@@ -41,6 +41,16 @@ def load_off(p):
     return v, f
 
 
+def write_off(path, v, f):
+    """A triangle mesh as OFF, coordinates written exactly (shortest round-trip repr)."""
+    with open(path, "w") as fh:
+        fh.write(f"OFF\n{len(v)} {len(f)} 0\n")
+        for p in v:
+            fh.write(" ".join(repr(float(c)) for c in p[:3]) + "\n")
+        for t in f:
+            fh.write(f"3 {t[0]} {t[1]} {t[2]}\n")
+
+
 # ---------------------------------------------------------------------------------------------
 # Under CI with the shared data present, every test must run: a skip there means a test lost its
 # data (a wrong path, a missing dataset) or a tool, and would otherwise pass unnoticed.

@@ -8,7 +8,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from threadpoolctl import threadpool_limits
 
-from conftest import DATA, SHARED, run, tool
+from conftest import DATA, SHARED, run, tool, write_off
 
 K = 100
 
@@ -33,15 +33,6 @@ def read_off(path):
     v = np.array([list(map(float, l.split()[:3])) for l in lines[2 : 2 + nv]])
     f = np.array([list(map(int, l.split()[1:4])) for l in lines[2 + nv : 2 + nv + nf]])
     return v, f
-
-
-def write_off(path, v, f):
-    with open(path, "w") as fh:
-        fh.write(f"OFF\n{len(v)} {len(f)} 0\n")
-        for p in v:
-            fh.write(" ".join(repr(float(c)) for c in p[:3]) + "\n")
-        for t in f:
-            fh.write(f"3 {t[0]} {t[1]} {t[2]}\n")
 
 
 def clusters(evals, rel=1e-4):

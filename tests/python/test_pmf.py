@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.sparse import coo_matrix, csgraph
 
-from conftest import DATA, ROOT, SHARED, load_off, needs_shared, run, tool
+from conftest import DATA, ROOT, SHARED, load_off, needs_shared, run, tool, write_off
 
 sys.path.insert(0, str(ROOT / "scripts"))
 from pmf_noisy_map import noisy_map  # noqa: E402
@@ -100,13 +100,6 @@ def test_geodesic_vs_pyfm_heat_and_dijkstra(tmp_path):
     rel = np.abs(D - P).max() / Dj.max()
     print("max |fm-geodesic - pyFM heat| / diameter:", rel)
     assert rel < 1e-3
-
-
-def write_off(path, v, f):
-    with open(path, "w") as fh:
-        fh.write(f"OFF\n{len(v)} {len(f)} 0\n")
-        fh.writelines(f"{x:.17g} {y:.17g} {z:.17g}\n" for x, y, z in v)
-        fh.writelines(f"3 {a} {b} {c}\n" for a, b, c in f)
 
 
 def test_pmf_matches_dense_scipy_reference(tmp_path):

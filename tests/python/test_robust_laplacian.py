@@ -7,20 +7,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from conftest import DATA, load_off, run, tool
+from conftest import DATA, load_off, run, tool, write_off
 
 robust_laplacian = pytest.importorskip("robust_laplacian")
 
 TOL = 1e-10
-
-
-def write_off(path, v, f):
-    with open(path, "w") as fh:
-        fh.write(f"OFF\n{len(v)} {len(f)} 0\n")
-        for p in v:
-            fh.write(" ".join(repr(float(c)) for c in p[:3]) + "\n")
-        for t in f:
-            fh.write(f"3 {t[0]} {t[1]} {t[2]}\n")
 
 
 def ours(tmp, v, f, *extra):
