@@ -9,6 +9,8 @@
 //! * [`energy`]: the terms of the map energy behind one trait, one file each;
 //!   [`solve`]: the driver that weighs and minimises them (course section 2.4).
 //! * [`refine`]: ICP and ZoomOut (course sections 2.6 and 7.2).
+//! * [`search`]: flip-robust initial maps: every sign pattern of the first eigenfunctions,
+//!   refined by a sampled ZoomOut and scored by orientation agreement.
 //! * [`flow`]: a point map made continuous by the flow of a vector field on shape 1 that best
 //!   explains C12, `C_T0 exp(D_V) ~ C12` (course section 7.6).
 //!
@@ -20,6 +22,7 @@ pub mod energy;
 pub mod flow;
 pub mod map;
 pub mod refine;
+pub mod search;
 pub mod solve;
 pub mod transfer;
 

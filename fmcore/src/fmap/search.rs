@@ -1,0 +1,289 @@
+//! Flip-robust initial maps: a search over the sign ambiguity of the first eigenfunctions,
+//! scored by orientation.
+//!
+//! Eigenfunctions are defined up to sign, and an intrinsic descriptor cannot tell a shape from
+//! its mirror image: on bilaterally symmetric shapes (people, animals) the descriptor solve of
+//! course section 2.4 often lands in the basin of the left-right flip, or of a partial flip
+//! (the arms swapped but not the legs), and ZoomOut (course 7.2) refines whatever basin it
+//! starts in. This module replaces the descriptor solve by an exhaustive search:
+//!
+//! 1. Candidates: `C0 = diag(1, s_1, ..., s_{m-1})` for every sign pattern `s` of the
+//!    eigenfunctions 1..m-1 (`2^(m-1)` maps of size m x m; the constant one keeps its sign).
+//! 2. Each candidate is refined by ZoomOut on farthest-point samples of both shapes (Euclidean
+//!    FPS, `samples` points each) from size m to `k_search`, with the least-squares update
+//!    `C = (Phi2s^T Phi2s)^-1 Phi2s^T Phi1s[p2p_21]` (the sampled rows are not M-orthonormal).
+//! 3. Each refined map is converted to a point map on all vertices and scored by its
+//!    **orientation agreement**: the area-weighted fraction of the faces of shape 2 whose image
+//!    triangle on shape 1 (the three image vertices) has its normal on the same side as
+//!    shape 1's vertex normals there. A correct map of two consistently oriented meshes scores
+//!    near 1 (about 0.9 on FAUST_r: a few image triangles fold at the scale of one edge), the
+//!    mirror image near 0, a partial flip in between. The intrinsic residual (the mean distance
+//!    between the sampled embeddings after the last step) breaks near-ties.
+//!
+//! The best candidate then goes through an ordinary full ZoomOut (`refine::zoomout`). Cost:
+//! `2^(m-1)` sampled ZoomOuts, O(s^2 k) each per step, plus one n2 x n1 nearest-neighbour search
+//! in `k_search` dimensions per candidate for the score; no dense n x n matrix.
+//!
+//! Needs triangle meshes with consistent orientation on both sides (the score is extrinsic);
+//! point clouds have no orientation to score. Assumes the first m eigenfunctions correspond up
+//! to sign (no crossing of eigenvalues below m): m = 6 on humans and animals.
+
+use crate::error::{FmError, Result};
+use crate::knn::nearest;
+use crate::shape::mesh::Mesh;
+use crate::shape::Geometry;
+use crate::spectral::Spectrum;
+use faer::linalg::solvers::Solve;
+use faer::{Mat, MatRef, Side};
+
+/// Parameters of [`sign_search`].
+#[derive(Debug, Clone, Copy)]
+pub struct SearchOptions {
+    /// Number of leading eigenfunctions whose signs are searched (the constant included):
+    /// `2^(m-1)` candidates.
+    pub m: usize,
+    /// Farthest-point samples per shape for the sampled ZoomOut.
+    pub samples: usize,
+    /// Size reached by the sampled ZoomOut, and of the returned maps.
+    pub k_search: usize,
+}
+
+impl Default for SearchOptions {
+    fn default() -> Self {
+        SearchOptions { m: 6, samples: 1000, k_search: 30 }
+    }
+}
+
+/// One candidate of [`sign_search`].
+#[derive(Debug, Clone)]
+pub struct Candidate {
+    /// Signs of eigenfunctions 0..m of the initial diagonal map.
+    pub signs: Vec<i8>,
+    /// The map after the sampled ZoomOut, (k_search, k_search).
+    pub c12: Mat<f64>,
+    /// Orientation agreement of its point map, in [0, 1] (module docs).
+    pub orientation: f64,
+    /// Mean embedding distance of the samples after the last step (lower is better).
+    pub residual: f64,
+}
+
+/// Outcome of [`sign_search`]: the candidates, best first.
+#[derive(Debug, Clone)]
+pub struct Search {
+    pub candidates: Vec<Candidate>,
+}
+
+impl Search {
+    pub fn best(&self) -> &Candidate {
+        &self.candidates[0]
+    }
+}
+
+/// Euclidean farthest-point sampling of `n` of the points, from point 0 (deterministic).
+pub fn farthest_points(vertices: &[[f64; 3]], n: usize) -> Vec<usize> {
+    let n = n.min(vertices.len());
+    if n == 0 {
+        return Vec::new();
+    }
+    let d2 = |a: &[f64; 3], b: &[f64; 3]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2);
+    let mut out = Vec::with_capacity(n);
+    let mut dist: Vec<f64> = vertices.iter().map(|v| d2(v, &vertices[0])).collect();
+    out.push(0);
+    while out.len() < n {
+        let (mut best, mut bd) = (0, -1.0);
+        for (i, &d) in dist.iter().enumerate() {
+            if d > bd {
+                bd = d;
+                best = i;
+            }
+        }
+        out.push(best);
+        let p = vertices[best];
+        for (d, v) in dist.iter_mut().zip(vertices) {
+            let e = d2(v, &p);
+            if e < *d {
+                *d = e;
+            }
+        }
+    }
+    out
+}
+
+/// Orientation agreement of a point map `p2p_21` between two meshes (module docs): the
+/// area-weighted fraction of the faces of mesh 2 whose image triangle on mesh 1 is oriented like
+/// mesh 1 around it. Faces whose image is degenerate (two corners on one vertex) are left out;
+/// 0.5 when every image is degenerate.
+pub fn orientation_agreement(mesh1: &Mesh, mesh2: &Mesh, p2p_21: &[usize]) -> f64 {
+    let geo1 = Geometry::new(mesh1);
+    let geo2 = Geometry::new(mesh2);
+    // Area-weighted vertex normals of mesh 1 (face normals are unit; weight by area).
+    let mut vn = vec![[0.0f64; 3]; mesh1.vertices.len()];
+    for ((f, n), &a) in mesh1.faces.iter().zip(geo1.face_normals()).zip(geo1.face_areas()) {
+        for &v in f {
+            for c in 0..3 {
+                vn[v][c] += a * n[c];
+            }
+        }
+    }
+    let (mut agree, mut total) = (0.0, 0.0);
+    for (f, &a2) in mesh2.faces.iter().zip(geo2.face_areas()) {
+        let [i, j, k] = [p2p_21[f[0]], p2p_21[f[1]], p2p_21[f[2]]];
+        if i == j || j == k || i == k {
+            continue;
+        }
+        let (a, b, c) = (mesh1.vertices[i], mesh1.vertices[j], mesh1.vertices[k]);
+        let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let w = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+        let n = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+        let r = [vn[i][0] + vn[j][0] + vn[k][0], vn[i][1] + vn[j][1] + vn[k][1], vn[i][2] + vn[j][2] + vn[k][2]];
+        let s = n[0] * r[0] + n[1] * r[1] + n[2] * r[2];
+        if s == 0.0 {
+            continue;
+        }
+        total += a2;
+        if s > 0.0 {
+            agree += a2;
+        }
+    }
+    if total > 0.0 {
+        agree / total
+    } else {
+        0.5
+    }
+}
+
+/// Rows `idx` of the first `k` columns of `phi`.
+fn rows(phi: MatRef<'_, f64>, idx: &[usize], k: usize) -> Mat<f64> {
+    Mat::from_fn(idx.len(), k, |i, j| phi[(idx[i], j)])
+}
+
+/// Nearest neighbours of the rows of `phi2 (m2, k2)` among the rows of `phi1 (m1, k1) C^T`.
+fn nn_21(c: MatRef<'_, f64>, phi1: MatRef<'_, f64>, phi2: MatRef<'_, f64>) -> Vec<usize> {
+    let (k2, k1) = c.shape();
+    let emb1 = phi1.subcols(0, k1) * c.transpose();
+    nearest(emb1.as_ref(), phi2.subcols(0, k2))
+}
+
+/// Least squares `C = argmin ||Phi2s C - Phi1s[p]||` (k x k), by the normal equations.
+fn lsq_fmap(phi1s: MatRef<'_, f64>, phi2s: MatRef<'_, f64>, p: &[usize], k: usize) -> Mat<f64> {
+    let a = phi2s.subcols(0, k);
+    let b = Mat::from_fn(p.len(), k, |i, j| phi1s[(p[i], j)]);
+    let mut g = a.transpose() * a;
+    let rhs = a.transpose() * &b;
+    // A tiny ridge keeps the system definite when samples are few.
+    let tr: f64 = (0..k).map(|i| g[(i, i)]).sum::<f64>() / k.max(1) as f64;
+    for i in 0..k {
+        g[(i, i)] += 1e-12 * tr;
+    }
+    match g.llt(Side::Lower) {
+        Ok(ch) => ch.solve(&rhs),
+        Err(_) => g.partial_piv_lu().solve(&rhs),
+    }
+}
+
+/// Sampled ZoomOut from `c0` (m x m) to `k_end`; returns the map and the mean embedding
+/// distance of the last nearest-neighbour step.
+fn sampled_zoomout(c0: Mat<f64>, phi1s: MatRef<'_, f64>, phi2s: MatRef<'_, f64>, k_end: usize) -> (Mat<f64>, f64) {
+    let mut c = c0;
+    loop {
+        let k = c.nrows();
+        let emb1 = phi1s.subcols(0, k) * c.transpose();
+        let p = nearest(emb1.as_ref(), phi2s.subcols(0, k));
+        if k >= k_end {
+            let mut s = 0.0;
+            for (i, &j) in p.iter().enumerate() {
+                let mut d = 0.0;
+                for t in 0..k {
+                    d += (emb1[(j, t)] - phi2s[(i, t)]).powi(2);
+                }
+                s += d.sqrt();
+            }
+            return (c, s / p.len().max(1) as f64);
+        }
+        c = lsq_fmap(phi1s, phi2s, &p, k + 1);
+    }
+}
+
+/// The search of the module docs. Both spectra must carry their meshes (fm-eigs `.npz` files do)
+/// and at least `k_search` eigenpairs.
+pub fn sign_search(s1: &Spectrum, s2: &Spectrum, opts: &SearchOptions, on_candidate: &mut dyn FnMut(usize, usize)) -> Result<Search> {
+    let (mesh1, mesh2) = match (&s1.mesh, &s2.mesh) {
+        (Some(a), Some(b)) => (a, b),
+        _ => return Err(FmError::input("the sign search scores orientation and needs both meshes: use fm-eigs spectra of triangle meshes")),
+    };
+    if opts.m < 1 || opts.m > 12 {
+        return Err(FmError::usage(format!("the number of searched eigenfunctions must be between 1 and 12, not {}", opts.m)));
+    }
+    if opts.k_search < opts.m {
+        return Err(FmError::usage(format!("the search size {} is smaller than the number of searched eigenfunctions {}", opts.k_search, opts.m)));
+    }
+    for (s, name) in [(s1, "shape 1"), (s2, "shape 2")] {
+        if s.k() < opts.k_search {
+            return Err(FmError::input(format!("the sign search to size {} needs {} eigenpairs on {name} but only {} are stored", opts.k_search, opts.k_search, s.k())));
+        }
+    }
+    if opts.samples < opts.k_search {
+        return Err(FmError::usage(format!("{} samples cannot determine a map of size {}", opts.samples, opts.k_search)));
+    }
+    let i1 = farthest_points(&mesh1.vertices, opts.samples);
+    let i2 = farthest_points(&mesh2.vertices, opts.samples);
+    let phi1s = rows(s1.evecs.as_ref(), &i1, opts.k_search);
+    let phi2s = rows(s2.evecs.as_ref(), &i2, opts.k_search);
+    let phi1 = s1.evecs.as_ref().subcols(0, opts.k_search);
+    let phi2 = s2.evecs.as_ref().subcols(0, opts.k_search);
+    let n_cand = 1usize << (opts.m - 1);
+    let mut candidates = Vec::with_capacity(n_cand);
+    for code in 0..n_cand {
+        let signs: Vec<i8> = (0..opts.m).map(|i| if i > 0 && (code >> (i - 1)) & 1 == 1 { -1 } else { 1 }).collect();
+        let c0 = Mat::from_fn(opts.m, opts.m, |i, j| if i == j { signs[i] as f64 } else { 0.0 });
+        let (c, residual) = sampled_zoomout(c0, phi1s.as_ref(), phi2s.as_ref(), opts.k_search);
+        let p = nn_21(c.as_ref(), phi1, phi2);
+        let orientation = orientation_agreement(mesh1, mesh2, &p);
+        candidates.push(Candidate { signs, c12: c, orientation, residual });
+        on_candidate(code + 1, n_cand);
+    }
+    // Best: highest orientation agreement; within 0.02 of the best, the lowest residual.
+    let top = candidates.iter().map(|c| c.orientation).fold(f64::NEG_INFINITY, f64::max);
+    candidates.sort_by(|a, b| {
+        let (na, nb) = (a.orientation >= top - 0.02, b.orientation >= top - 0.02);
+        nb.cmp(&na)
+            .then(if na && nb { a.residual.total_cmp(&b.residual) } else { b.orientation.total_cmp(&a.orientation) })
+    });
+    Ok(Search { candidates })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shape::primitives::icosphere;
+
+    #[test]
+    fn identity_agrees_and_mirror_disagrees() {
+        let m = icosphere(2);
+        let id: Vec<usize> = (0..m.vertices.len()).collect();
+        assert!((orientation_agreement(&m, &m, &id) - 1.0).abs() < 1e-12);
+        // The mirror x -> -x, as a map of the sphere onto itself: every image triangle reversed.
+        let mirror: Vec<usize> = m
+            .vertices
+            .iter()
+            .map(|v| {
+                let w = [-v[0], v[1], v[2]];
+                (0..m.vertices.len())
+                    .min_by(|&a, &b| {
+                        let da: f64 = (0..3).map(|c| (m.vertices[a][c] - w[c]).powi(2)).sum();
+                        let db: f64 = (0..3).map(|c| (m.vertices[b][c] - w[c]).powi(2)).sum();
+                        da.total_cmp(&db)
+                    })
+                    .unwrap()
+            })
+            .collect();
+        assert!(orientation_agreement(&m, &m, &mirror) < 1e-12);
+    }
+
+    #[test]
+    fn fps_spreads_points() {
+        let v: Vec<[f64; 3]> = (0..10).map(|i| [i as f64, 0.0, 0.0]).collect();
+        assert_eq!(farthest_points(&v, 3), vec![0, 9, 4]);
+        assert_eq!(farthest_points(&v, 20).len(), 10);
+    }
+}

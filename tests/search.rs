@@ -1,0 +1,131 @@
+//! fm-search against truth.
+//! (1) A bundled FAUST_r shape against a rigidly rotated copy of itself with its vertices
+//!     shuffled (seeded): fm-search | fm-zoomout recovers the shuffle on at least 95 % of the
+//!     vertices (the left-right flip, which the intrinsic eigenfunctions cannot tell apart, is
+//!     rejected by the orientation score), and the report ranks the candidates by orientation.
+//! (2) FAUST_r tr_reg_000 <- tr_reg_013 (`../shared/data/faust_r_5k`), a pair that the plain
+//!     descriptor pipeline (fm-solve with WKS and the orientation term, then ZoomOut) maps
+//!     wrongly (mean error above 10 x100): fm-search | fm-zoomout brings it below 3.
+//! (3) Bad input: a spectrum without a mesh, too few eigenpairs, M out of range.
+
+use fmcore::io::npy::read_npy_i64;
+use fmcore::Mesh;
+
+mod common;
+
+use common::{assert_nothing_left, assert_one_line_error, load_mesh, run_code, run_ok, tmpdir, write_mesh_off, MESH0};
+
+const SEARCH: &str = env!("CARGO_BIN_EXE_fm-search");
+const EIGS: &str = env!("CARGO_BIN_EXE_fm-eigs");
+const DESCR: &str = env!("CARGO_BIN_EXE_fm-descriptors");
+const SOLVE: &str = env!("CARGO_BIN_EXE_fm-solve");
+const ZOOM: &str = env!("CARGO_BIN_EXE_fm-zoomout");
+const EVAL: &str = env!("CARGO_BIN_EXE_fm-eval");
+
+/// A seeded permutation of 0..n (xorshift, Fisher-Yates).
+fn shuffle(n: usize, seed: u64) -> Vec<usize> {
+    let mut s = seed;
+    let mut p: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        p.swap(i, (s % (i as u64 + 1)) as usize);
+    }
+    p
+}
+
+#[test]
+fn rotated_shuffled_copy_is_recovered() {
+    let d = tmpdir("copy");
+    let m = load_mesh(MESH0);
+    let n = m.vertices.len();
+    // New vertex j is old vertex perm[j], rotated by 0.7 rad about the vertical axis and moved.
+    let perm = shuffle(n, 7);
+    let mut inv = vec![0; n];
+    for (j, &i) in perm.iter().enumerate() {
+        inv[i] = j;
+    }
+    let (c, s) = (0.7f64.cos(), 0.7f64.sin());
+    let verts = perm.iter().map(|&i| {
+        let v = m.vertices[i];
+        [c * v[0] + s * v[2] + 0.3, v[1] - 0.1, -s * v[0] + c * v[2]]
+    });
+    let faces = m.faces.iter().map(|f| f.map(|v| inv[v])).collect();
+    write_mesh_off(&d.join("copy.off"), &Mesh::new(verts.collect(), faces));
+    run_ok(EIGS, [MESH0, "-k", "60", "-o", &d.p("s1.npz"), "-q"]);
+    run_ok(EIGS, [&d.p("copy.off"), "-k", "60", "-o", &d.p("s2.npz"), "-q"]);
+    run_ok(SEARCH, [&d.p("s1.npz"), &d.p("s2.npz"), "-o", &d.p("c30.npy"), "--report", &d.p("r.json"), "-q"]);
+    run_ok(ZOOM, [&d.p("s1.npz"), &d.p("s2.npz"), &d.p("c30.npy"), "--k-final", "60", "-o", &d.p("c.npy"), "--p2p-out", &d.p("p.npy"), "-q"]);
+    let p = read_npy_i64(&d.read("p.npy")).unwrap().data;
+    // Shape 2's vertex j is shape 1's vertex perm[j].
+    let hit = p.iter().zip(&perm).filter(|(a, b)| **a as usize == **b).count();
+    assert!(hit as f64 >= 0.95 * n as f64, "recovered {hit} of {n}");
+    let r: serde_json::Value = serde_json::from_slice(&d.read("r.json")).unwrap();
+    let cands = r["candidates"].as_array().unwrap();
+    assert_eq!(cands.len(), 32);
+    let best = cands[0]["orientation"].as_f64().unwrap();
+    assert!(best > 0.9, "best orientation agreement {best}");
+    // Some candidate is the mirror image (orientation agreement near 0), and none beats the best.
+    let worst = cands.iter().map(|c| c["orientation"].as_f64().unwrap()).fold(1.0, f64::min);
+    assert!(worst < 0.2, "no mirrored candidate among the 32 (lowest agreement {worst})");
+    assert!(cands.iter().all(|c| c["orientation"].as_f64().unwrap() <= best + 0.02));
+}
+
+fn mean_error(report: &[u8]) -> f64 {
+    let v: serde_json::Value = serde_json::from_slice(report).unwrap();
+    v["mean"].as_f64().unwrap() * 100.0
+}
+
+#[test]
+fn faust_r_pair_that_the_descriptor_pipeline_flips() {
+    let dir = common::shared_data("faust_r_5k");
+    let (a, b) = ("tr_reg_000", "tr_reg_013");
+    if !dir.join(format!("{b}.off")).exists() {
+        eprintln!("skipped: {} not found (FAUST_r)", dir.display());
+        return;
+    }
+    let d = tmpdir("faust-r");
+    let off = |s: &str| dir.join(format!("{s}.off")).to_string_lossy().into_owned();
+    let vts = |s: &str| dir.join(format!("corres/{s}.vts")).to_string_lossy().into_owned();
+    for (s, name) in [(a, "s1"), (b, "s2")] {
+        run_ok(EIGS, [&off(s), "-k", "100", "-o", &d.p(&format!("{name}.npz")), "-q"]);
+        run_ok(DESCR, [&d.p(&format!("{name}.npz")), "--kind", "wks", "-n", "100", "--k", "100", "-o", &d.p(&format!("{name}.wks.npy")), "-q"]);
+    }
+    let (s1, s2) = (d.p("s1.npz"), d.p("s2.npz"));
+    // The plain pipeline (the demo's parameters).
+    run_ok(SOLVE, [&s1, &s2, "--descr1", &d.p("s1.wks.npy"), "--descr2", &d.p("s2.wks.npy"), "-k", "50", "--w-orient", "1", "-o", &d.p("c50.npy"), "-q"]);
+    run_ok(ZOOM, [&s1, &s2, &d.p("c50.npy"), "--k-final", "100", "-o", &d.p("cz.npy"), "--p2p-out", &d.p("pz.npy"), "-q"]);
+    let plain = mean_error(&run_ok(EVAL, [&off(a), &d.p("pz.npy"), "--gt", &vts(a), &vts(b), "-q"]));
+    // The search instead of the descriptor solve.
+    run_ok(SEARCH, [&s1, &s2, "-o", &d.p("c30.npy"), "-q"]);
+    run_ok(ZOOM, [&s1, &s2, &d.p("c30.npy"), "--k-final", "100", "-o", &d.p("cs.npy"), "--p2p-out", &d.p("ps.npy"), "-q"]);
+    let searched = mean_error(&run_ok(EVAL, [&off(a), &d.p("ps.npy"), "--gt", &vts(a), &vts(b), "-q"]));
+    eprintln!("{a} <- {b}: plain pipeline {plain:.2}, fm-search + ZoomOut {searched:.2} (x100)");
+    assert!(plain > 10.0, "the plain pipeline no longer fails on this pair ({plain:.2}): pick another");
+    assert!(searched < 3.0, "fm-search + ZoomOut: {searched:.2}");
+}
+
+#[test]
+fn bad_input() {
+    let d = tmpdir("bad");
+    run_ok(EIGS, [MESH0, "-k", "20", "-o", &d.p("s.npz"), "-q"]);
+    // Too few eigenpairs for the default K = 30.
+    let (code, _, err) = run_code(SEARCH, [&d.p("s.npz"), &d.p("s.npz"), "-o", &d.p("c.npy")]);
+    assert_ne!(code, 0);
+    assert_one_line_error(&err, "fm-search");
+    assert!(err.contains("eigenpairs"), "{err}");
+    // M out of range.
+    let (code, _, err) = run_code(SEARCH, [&d.p("s.npz"), &d.p("s.npz"), "-m", "0", "-k", "10", "-o", &d.p("c.npy")]);
+    assert_ne!(code, 0);
+    assert_one_line_error(&err, "fm-search");
+    // A spectrum without its mesh (an .npz holding only evals, evecs, mass).
+    let spec = fmcore::Spectrum::from_npz(d.read("s.npz")).unwrap();
+    let bare = fmcore::Spectrum { mesh: None, ..spec };
+    std::fs::write(d.join("bare.npz"), bare.to_npz().unwrap()).unwrap();
+    let (code, _, err) = run_code(SEARCH, [&d.p("bare.npz"), &d.p("s.npz"), "-k", "10", "-o", &d.p("c.npy")]);
+    assert_ne!(code, 0);
+    assert_one_line_error(&err, "fm-search");
+    assert!(err.contains("bare.npz") && err.contains("mesh"), "{err}");
+    assert_nothing_left(d.path(), &["c.npy"]);
+}
