@@ -18,12 +18,12 @@
 //! | [`shape`] | [`Mesh`], its cached [`Geometry`], topology, checks, test primitives | |
 //! | [`io`] | meshes (OFF, OBJ, PLY), `.npy`, `.npz`, the Laplacian and spectrum files | |
 //! | [`knn`] | exact nearest neighbours (brute GEMM, kd-tree, cluster-pruned) | |
+//! | [`manifold`] | optimisation on matrix manifolds: Euclidean, sphere, Stiefel, orthogonal group, generalised Stiefel, products; Riemannian CG and L-BFGS; proximal operators and MADMM | 3.2 |
 //! | [`numerics`] | sparse Cholesky, tall products, the preconditioned CG, scratch buffers, threads | |
 //!
 //! Where the next chapters go: clutter and puzzles (course 4.2, 4.3) beside [`partial`]; map
 //! networks (5.2) live in [`collection::network`]; functional vector fields
-//! (chapter 6) in `operators::vector_field`; manifold optimisation (3.2) in a `manifold`
-//! folder used by the solvers; a new energy term is one file in [`fmap::energy`]; a new
+//! (chapter 6) in `operators::vector_field`; manifold optimisation (3.2) is [`manifold`]; a new energy term is one file in [`fmap::energy`]; a new
 //! descriptor one file in [`spectral::descriptors`].
 //!
 //! Conventions follow pyFM: a functional map `C12` is (k2 x k1) and maps coefficients of
@@ -37,6 +37,7 @@ pub mod fmap;
 pub mod geodesic;
 pub mod io;
 pub mod knn;
+pub mod manifold;
 pub mod matching;
 pub mod numerics;
 pub mod operators;
