@@ -12,7 +12,7 @@
 //! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, refinement | 2, 7 |
 //! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter, Coherent Point Drift | 7.3, 7.4 |
 //! | [`eval`] | geodesic error of a point map against ground truth | 2.5 |
-//! | [`spectral`] | [`Spectrum`], the Laplace-Beltrami eigensolver, descriptors (HKS, WKS, ...) | 2.1-2.3 |
+//! | [`spectral`] | [`Spectrum`], the Laplace-Beltrami eigensolver, descriptors (HKS, WKS, ...), coupled quasi-harmonic bases (joint diagonalisation) | 2.1-2.3, 3.1 |
 //! | [`geodesic`] | geodesic distances (heat method), edge graphs and sampling | |
 //! | [`operators`] | operators on a mesh: Laplacian, orientation, multiplication, tangent vector fields and their flows | 2.1, 2.4, 3.6, 6 |
 //! | [`shape`] | [`Mesh`], its cached [`Geometry`], topology, checks, test primitives | |
