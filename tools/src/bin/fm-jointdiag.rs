@@ -65,7 +65,7 @@ struct Args {
     #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "l1", value_name = "NORM")]
     robust: Option<RobustArg>,
     /// MADMM penalty rho (--robust).
-    #[arg(long, default_value_t = 1.0, value_name = "RHO")]
+    #[arg(long, default_value_t = 10.0, value_name = "RHO")]
     rho: f64,
     /// Keep the functions and eigenvalues as given (no unit-norm columns of A, B, no division by lambda_k').
     #[arg(long)]
@@ -192,7 +192,8 @@ fn main() {
         };
         let pb = JointDiag::from_spectra(&s1, &s2, f.as_ref(), g.as_ref(), kp, args.mu, energy, !args.no_normalize)?;
         let solver = SolverOptions { max_iter: args.max_iter, gtol: args.gtol, ..SolverOptions::default() };
-        let madmm = MadmmOptions { rho: args.rho, max_iter: args.max_iter, ..MadmmOptions::default() };
+        // MADMM stops when both residuals are below 1e-5 (the functions are unit vectors in A, B).
+        let madmm = MadmmOptions { rho: args.rho, max_iter: args.max_iter, tol_primal: 1e-5, tol_dual: 1e-5, ..MadmmOptions::default() };
         let opts = JointDiagOptions { k, coupling, solver, lbfgs: args.solver == SolverArg::Lbfgs, madmm };
         let t0 = std::time::Instant::now();
         let r = cp::solve(&pb, &opts)?;
