@@ -238,6 +238,17 @@ fn bad_inputs_get_one_line_errors() {
     // A good run first.
     let o = run(&tool, base("F3.npy", "F3.npy", "4", "8"));
     assert!(o.status.success(), "{}", stderr(&o));
+    // The robust (MADMM) paths run and keep P, Q on the Stiefel manifold.
+    for norm in ["l1", "l21"] {
+        let mut args = base("F3.npy", "F3.npy", "4", "8");
+        args.extend(["--robust".to_string(), norm.to_string(), "--max-iter".into(), "50".into(), "-q".into()]);
+        let o = run(&tool, &args);
+        assert!(o.status.success(), "--robust {norm}: {}", stderr(&o));
+        let (p, q) = read_pq(&std::fs::read(d.path().join("out.npz")).unwrap());
+        for x in [&p, &q] {
+            assert!((x.transpose() * x - Mat::<f64>::identity(4, 4)).norm_max() < 1e-10, "--robust {norm}");
+        }
+    }
     std::fs::remove_file(d.path().join("out.npz")).unwrap();
     std::fs::remove_file(d.path().join("p.npy")).unwrap();
     for (args, needle) in [
