@@ -16,6 +16,7 @@
 mod closed_form;
 mod precond;
 mod quadratic;
+pub mod psc;
 
 use crate::error::{FmError, Result};
 use crate::fmap::energy::{self, EnergyTerm, Inputs, TermOptions, Weights};
