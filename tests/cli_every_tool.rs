@@ -88,6 +88,7 @@ fn invocations() -> Vec<(&'static str, Vec<&'static str>)> {
         ("fm-vf-design", vec!["{S.npz}", "-k", "10", "--basis", "8", "--killing", "2", "-o", "@out.npz"]),
         ("fm-flowmap", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--init", "{P.npy}", "--basis", "6", "--steps", "2", "-o", "@out.npy"]),
         ("fm-p2p", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--cpd", "--iters", "3", "-o", "@out.npy"]),
+        ("fm-psc", vec!["{S.npz}", "{S.npz}", "--f1", "{D.npy}", "--f2", "{D.npy}", "-k", "10", "-o", "@out.npy", "--perm-out", "@perm.npy"]),
     ]
 }
 

@@ -210,7 +210,7 @@ fn faust_with_outlier_functions() {
         }
     }
     let (_, e_known, _, _) = run_psc(&fx, &known, "known", &["--known-order"]);
-    let (perm, e, rep, secs) = run_psc(&fx, &noisy, "outliers", &["--mu-outlier", "0.5"]);
+    let (perm, e, rep, secs) = run_psc(&fx, &noisy, "outliers", &["--mu-outlier", "0.2"]);
     let init: Vec<i64> = rep["init_perm"].as_array().unwrap().iter().map(|v| v.as_i64().unwrap()).collect();
     eprintln!("init right on {}/45 inliers, changed {:?}", (0..q).filter(|&i| truth[i] >= 0 && init[i] == truth[i]).count(), rep["changed"]);
     let flagged = replaced.iter().filter(|&&i| perm[i] == -1).count();
@@ -386,7 +386,7 @@ fn bad_input_is_one_line_and_writes_nothing() {
         assert_nothing_left(&d, &outs);
     }
     // r < q with --mu-outlier is allowed (unmatched columns are outliers).
-    let (code, _, err) = go("F.npy", "F5.npy", &["--mu-outlier", "0.5"]);
+    let (code, _, err) = go("F.npy", "F5.npy", &["--mu-outlier", "0.2"]);
     assert_eq!(code, 0, "{err}");
     let perm = read_npy_i64(&d.read("perm.npy")).unwrap().data;
     assert!(perm.iter().filter(|&&p| p == -1).count() >= 1, "{perm:?}");

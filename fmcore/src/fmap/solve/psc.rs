@@ -329,6 +329,9 @@ pub fn psc(a: MatRef<'_, f64>, b: MatRef<'_, f64>, w: MatRef<'_, f64>, opts: &Ps
         return Err(FmError::numeric("psc: the functions of shape 1 have no component in the basis (A = 0)"));
     }
     let lip = lip * (1.0 + 1e-10);
+    // With O, the first warm-up C-step fits only the half of the initial pairs with the lowest
+    // descriptor cost (the pairs of outlier columns would pull C away before O can take them).
+    let mut trimmed: Option<Vec<usize>> = None;
     let init: Vec<usize> = match &opts.init_perm {
         Some(p) => {
             if p.len() != q {
@@ -343,7 +346,16 @@ pub fn psc(a: MatRef<'_, f64>, b: MatRef<'_, f64>, w: MatRef<'_, f64>, opts: &Ps
             }
             p.clone()
         }
-        None => descriptor_assignment(a, b)?.0,
+        None => {
+            let (p, costs) = descriptor_assignment(a, b)?;
+            if mu_o.is_some() {
+                let mut sorted = costs.clone();
+                sorted.sort_by(f64::total_cmp);
+                let med = sorted[(q - 1) / 2];
+                trimmed = Some((0..q).filter(|&i| costs[i] <= med).collect());
+            }
+            p
+        }
     };
     let init_assign = init.clone();
     let mut assign: Vec<Option<usize>> = init.into_iter().map(Some).collect();
@@ -353,9 +365,17 @@ pub fn psc(a: MatRef<'_, f64>, b: MatRef<'_, f64>, w: MatRef<'_, f64>, opts: &Ps
     // mu * f of `opts.continuation`, where the strong funnel penalty keeps C near-diagonal and so
     // robust to the wrong pairs of the initial order.
     if !opts.fixed_perm {
-        for &f in &opts.continuation {
+        for (round, &f) in opts.continuation.iter().enumerate() {
             let y = Mat::from_fn(k2, q, |l, i| assign[i].map_or(0.0, |j| b[(l, j)]) - o[(l, i)]);
-            c = lasso_fista(aat.as_ref(), lip, a, y.as_ref(), w, opts.mu * f, c.as_ref(), opts.c_iters, opts.c_tol).0;
+            c = match (&trimmed, round) {
+                (Some(cols), 0) => {
+                    let a_t = Mat::from_fn(k1, cols.len(), |l, t| a[(l, cols[t])]);
+                    let y_t = Mat::from_fn(k2, cols.len(), |l, t| y[(l, cols[t])]);
+                    // lambda_max(A_t A_t^T) <= lambda_max(A A^T): the full step stays safe.
+                    lasso_fista(mul(a_t.as_ref(), a_t.transpose()).as_ref(), lip, a_t.as_ref(), y_t.as_ref(), w, opts.mu * f, c.as_ref(), opts.c_iters, opts.c_tol).0
+                }
+                _ => lasso_fista(aat.as_ref(), lip, a, y.as_ref(), w, opts.mu * f, c.as_ref(), opts.c_iters, opts.c_tol).0,
+            };
             let (new_assign, new_o) = assignment_step(a, b, c.as_ref(), mu_o)?;
             assign = new_assign;
             o = new_o;
