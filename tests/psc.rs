@@ -373,7 +373,7 @@ fn bad_input_is_one_line_and_writes_nothing() {
         ("F.npy", "Finf.npy", vec![], "Finf.npy"),
         ("F.npy", "F5.npy", vec![], "5 functions but"),
         ("Fzero.npy", "F.npy", vec![], "Fzero.npy"),
-        ("F.npy", "F.npy", vec!["--mu", "-1"], "--mu"),
+        ("F.npy", "F.npy", vec!["--mu=-1"], "--mu"),
         ("F.npy", "F.npy", vec!["--mu-outlier", "0"], "--mu-outlier"),
         ("F.npy", "missing.npy", vec![], "missing.npy"),
     ];

@@ -96,8 +96,8 @@ pub struct PscResult {
     /// FISTA iterations of each C-step, and how many assignments changed at each Pi-step.
     pub fista_iters: Vec<usize>,
     pub changed: Vec<usize>,
-    /// The initial assignment (given, or the descriptor LAP's).
-    pub init_assign: Vec<usize>,
+    /// The initial assignment (given, or the descriptor LAP's; -1 unmatched).
+    pub init_assign: Vec<i64>,
     /// Whether the outer loop stopped on its criterion (not on `iters`).
     pub converged: bool,
 }
@@ -132,8 +132,9 @@ fn rect_assign(cost: MatRef<'_, f64>) -> Result<Vec<usize>> {
 /// The initial assignment: a LAP on the squared distances between the sign-invariant column
 /// descriptors `|a_i| / ||a_i||` and `|b_j| / ||b_j||` (k1 = k2 entries compared, the shorter
 /// length of both).
-/// Returns the assignment and the cost of each pair.
-pub fn descriptor_assignment(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Result<(Vec<usize>, Vec<f64>)> {
+/// Returns the assignment and the cost of each pair. When B has fewer columns than A (only with
+/// O), `q - r` columns of A stay unmatched (None, cost +inf).
+pub fn descriptor_assignment(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Result<(Vec<Option<usize>>, Vec<f64>)> {
     let k = a.nrows().min(b.nrows());
     let desc = |m: MatRef<'_, f64>, j: usize| -> Vec<f64> {
         let n = (0..k).map(|l| m[(l, j)] * m[(l, j)]).sum::<f64>().sqrt();
@@ -142,9 +143,12 @@ pub fn descriptor_assignment(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Result<(
     };
     let da: Vec<Vec<f64>> = (0..a.ncols()).map(|i| desc(a, i)).collect();
     let db: Vec<Vec<f64>> = (0..b.ncols()).map(|j| desc(b, j)).collect();
-    let cost = Mat::from_fn(a.ncols(), b.ncols(), |i, j| da[i].iter().zip(&db[j]).map(|(x, y)| (x - y) * (x - y)).sum());
-    let assign = rect_assign(cost.as_ref())?;
-    let costs = assign.iter().enumerate().map(|(i, &j)| cost[(i, j)]).collect();
+    let (q, r) = (a.ncols(), b.ncols());
+    // Descriptor distances are at most 4: a "no match" column costs more than any pair.
+    let cost = Mat::from_fn(q, r.max(q), |i, j| if j < r { da[i].iter().zip(&db[j]).map(|(x, y)| (x - y) * (x - y)).sum() } else { 1e3 });
+    let raw = rect_assign(cost.as_ref())?;
+    let assign: Vec<Option<usize>> = raw.iter().map(|&j| (j < r).then_some(j)).collect();
+    let costs = assign.iter().enumerate().map(|(i, j)| j.map_or(f64::INFINITY, |j| cost[(i, j)])).collect();
     Ok((assign, costs))
 }
 
@@ -332,7 +336,7 @@ pub fn psc(a: MatRef<'_, f64>, b: MatRef<'_, f64>, w: MatRef<'_, f64>, opts: &Ps
     // With O, the first warm-up C-step fits only the half of the initial pairs with the lowest
     // descriptor cost (the pairs of outlier columns would pull C away before O can take them).
     let mut trimmed: Option<Vec<usize>> = None;
-    let init: Vec<usize> = match &opts.init_perm {
+    let init: Vec<Option<usize>> = match &opts.init_perm {
         Some(p) => {
             if p.len() != q {
                 return Err(FmError::input(format!("psc: the initial assignment has {} entries, expected {q}", p.len())));
@@ -344,7 +348,7 @@ pub fn psc(a: MatRef<'_, f64>, b: MatRef<'_, f64>, w: MatRef<'_, f64>, opts: &Ps
                 }
                 used[j] = true;
             }
-            p.clone()
+            p.iter().map(|&j| Some(j)).collect()
         }
         None => {
             let (p, costs) = descriptor_assignment(a, b)?;
@@ -357,8 +361,8 @@ pub fn psc(a: MatRef<'_, f64>, b: MatRef<'_, f64>, w: MatRef<'_, f64>, opts: &Ps
             p
         }
     };
-    let init_assign = init.clone();
-    let mut assign: Vec<Option<usize>> = init.into_iter().map(Some).collect();
+    let init_assign: Vec<i64> = init.iter().map(|j| j.map_or(-1, |j| j as i64)).collect();
+    let mut assign = init;
     let mut c = Mat::<f64>::zeros(k2, k1);
     let mut o = Mat::<f64>::zeros(k2, q);
     // Continuation (warm-up rounds, not reported): a C-step and a (Pi, O)-step at each weight
