@@ -9,7 +9,7 @@
 //! | [`collection`] | collections of shapes through their maps: shape differences (area, conformal), PCA embedding; map networks (consistent latent basis, Consistent ZoomOut) | 5.1, 5.2 |
 //! | [`render`] | pictures: a software rasteriser (orthographic camera, z-buffer, Lambert shading, splats), colour maps, the correspondence figure | 2.6 |
 //! | [`partial`] | partial functional maps: rank and slanted mask, C-step and v-step, partial ZoomOut | 4.1 |
-//! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, refinement | 2, 7 |
+//! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, permuted sparse coding (`fmap::solve::psc`), refinement | 2, 3.3, 7 |
 //! | [`matching`] | discrete correspondence: linear assignment, the product manifold filter, Coherent Point Drift | 7.3, 7.4 |
 //! | [`eval`] | geodesic error of a point map against ground truth | 2.5 |
 //! | [`spectral`] | [`Spectrum`], the Laplace-Beltrami eigensolver, descriptors (HKS, WKS, ...) | 2.1-2.3 |

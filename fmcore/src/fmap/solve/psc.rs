@@ -39,9 +39,19 @@
 //!
 //! Init: C = 0, O = 0, and Pi from a linear assignment of sign-invariant column descriptors
 //! (`|a_i| / ||a_i||` against `|b_j| / ||b_j||`, the absolute spectral coefficients, squared
-//! distance), since an isometry maps eigenfunctions to eigenfunctions up to sign. The outer loop
-//! stops after `iters` rounds, or when Pi is unchanged and the objective decreased by less than
-//! 1e-9 relative. Column i of F1 is an outlier when it is unmatched or `o_i != 0`.
+//! distance), since an isometry maps eigenfunctions to eigenfunctions up to sign. Then
+//! continuation: one C-step and one (Pi, O)-step at each of `mu * 100, 30, 10, 3` (the strong
+//! funnel penalty keeps C near-diagonal, few degrees of freedom, so wrong initial pairs pull it
+//! little); with O, the first of these C-steps fits only the half of the initial pairs with the
+//! lowest descriptor cost. Only then the reported iterations at `mu` (monotone from the first
+//! C-step's objective, `objective_init`). The outer loop stops after `iters` rounds, or when Pi
+//! is unchanged and the objective decreased by less than 1e-9 relative. Column i of F1 is an
+//! outlier when it is unmatched or `o_i != 0`.
+//!
+//! Measured (tests/psc.rs, FAUST 000 -> 001, k = 30, 60 landmark heat kernels): shuffled order
+//! recovered on 60/60 columns, error equal to the known-order solve's; with 15 columns replaced
+//! by unrelated functions and 15 appended, mu_O = 0.2: 14/15 flagged, 41/45 inliers right.
+//! FISTA often reaches its 3000-iteration cap (A A^T is ill-conditioned for smooth functions).
 //!
 //! Cost per outer iteration: O(k^2 (k + q)) per FISTA iteration and one (r + q)^2-size dense
 //! assignment; nothing scales with the number of vertices (the coefficients are computed once).
