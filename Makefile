@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network clean
+.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network bench-ch3 clean
 
 all: build
 
@@ -58,6 +58,9 @@ bench-shapediff: build venv
 
 bench-network: build venv
 	$(PY) scripts/bench_network.py --shapes 10
+
+bench-ch3: build venv
+	$(PY) scripts/bench_ch3.py
 
 clean:
 	rm -rf out
