@@ -5,6 +5,7 @@ use clap::Parser;
 use fmcore::spectral::descriptors::{self as ds, Kind};
 use fmcore::error::{FmError, Result};
 use fmcore::fmap::energy::{TermOptions, Weights};
+use fmcore::fmap::solve::coupled::{self, CoupledOptions};
 use fmcore::fmap::solve::{self as fs, Init, Method, ShapeData, SolveOptions};
 use fmcore::Spectrum;
 use fmcore::Mesh;
@@ -119,6 +120,19 @@ struct Args {
     /// Iteration limit of the conjugate gradient.
     #[arg(long, default_value_t = 20000, value_name = "N")]
     max_iter: usize,
+    /// Coupled maps (Eynard et al. 2016; course 3.4): solve C12 and C21 together with C12 C21 = I
+    /// (needs k1 = k2), each direction with the energy above.
+    #[arg(long)]
+    coupled: bool,
+    /// Initial coupling weight mu_c of the penalty continuation (x10 while ||C12 C21 - I|| stalls).
+    #[arg(long, default_value_t = 0.1, value_name = "MU")]
+    mu_coup: f64,
+    /// With --coupled: stop when ||C12 C21 - I||_F is below TOL.
+    #[arg(long, default_value_t = 1e-6, value_name = "TOL")]
+    coupled_tol: f64,
+    /// With --coupled: write C21 (k1 x k2) .npy here.
+    #[arg(long, value_name = "C21.npy")]
+    c21_out: Option<String>,
     /// Write a JSON report (energies, weights, iterations) to this file.
     #[arg(long, value_name = "JSON")]
     report: Option<String>,
@@ -208,6 +222,21 @@ fn main() {
         let (n1s, n2s) = (display_name(&args.s1).to_string(), display_name(&args.s2).to_string());
         let k1 = args.k1.unwrap_or(args.k);
         let k2 = args.k2.unwrap_or(args.k);
+        if args.c21_out.is_some() && !args.coupled {
+            return Err(FmError::usage("--c21-out needs --coupled"));
+        }
+        if args.coupled && k1 != k2 {
+            return Err(FmError::usage(format!("--coupled needs k1 = k2 (got k1 = {k1}, k2 = {k2})")));
+        }
+        if args.coupled && !(args.mu_coup > 0.0 && args.mu_coup.is_finite()) {
+            return Err(FmError::usage("--mu-coup must be positive and finite"));
+        }
+        if args.coupled && !(args.coupled_tol > 0.0) {
+            return Err(FmError::usage("--coupled-tol must be positive"));
+        }
+        if args.c21_out.is_some() && args.c21_out.as_deref() == args.output.as_deref() {
+            return Err(FmError::usage("--c21-out and -o name the same file"));
+        }
         // Only the eigenpairs used are read: k1 / k2, and the landmark kernels' (at most 128
         // unless --lm-k says otherwise).
         let lm = if args.landmarks1.is_some() { args.lm_k.unwrap_or(128) } else { 0 };
@@ -318,6 +347,9 @@ fn main() {
         let sh1 = ShapeData { evals: &s1.evals, evecs: s1.evecs.as_ref(), mass: &s1.mass, descr: d1.view(), mesh: m1.as_ref() };
         let sh2 = ShapeData { evals: &s2.evals, evecs: s2.evecs.as_ref(), mass: &s2.mass, descr: d2.view(), mesh: m2.as_ref() };
         let t0 = std::time::Instant::now();
+        if args.coupled {
+            return coupled(args, &sh1, &sh2, k1, &opts, d1.view().ncols(), w_orient, t0);
+        }
         let sol = fs::solve(&sh1, &sh2, k1, k2, &opts)?;
         let names = ["descr", "lap", "dcomm", "orient"];
         let rank = |n: &str| sol.term(n).map_or(0, |t| t.rank);
@@ -342,5 +374,40 @@ fn main() {
                 None => Ok(()),
             }
         })
+    })
+}
+
+/// `--coupled`: C12 and C21 together (fmcore::fmap::solve::coupled).
+#[allow(clippy::too_many_arguments)]
+fn coupled(args: &Args, sh1: &ShapeData<'_>, sh2: &ShapeData<'_>, k: usize, opts: &SolveOptions, p: usize, w_orient: f64, t0: std::time::Instant) -> Result<()> {
+    let copts = CoupledOptions { mu_coup: args.mu_coup, tol: args.coupled_tol, ..CoupledOptions::default() };
+    let sol = coupled::solve_coupled(sh1, sh2, k, opts, &copts)?;
+    let secs = t0.elapsed().as_secs_f64();
+    if !sol.converged {
+        warn(TOOL, args.common.quiet, &format!("coupled solve stopped at ||C12 C21 - I|| = {:.3e} (> {:.1e})", sol.residual, args.coupled_tol));
+    }
+    let names = ["descr", "lap", "dcomm", "orient"];
+    let terms = |t: &[fs::TermReport]| {
+        names.iter().map(|&n| (n.to_string(), serde_json::json!(t.iter().find(|r| r.name == n).map_or(0.0, |r| r.value)))).collect::<serde_json::Map<String, serde_json::Value>>()
+    };
+    let report = serde_json::json!({
+        "k1": k, "k2": k, "n_descr": p, "coupled": true,
+        "weights": {"descr": args.w_descr, "lap": args.w_lap, "dcomm": args.w_dcomm, "orient": w_orient},
+        "mu": names.map(|n| sol.terms12.iter().find(|t| t.name == n).map_or(0.0, |t| t.mu)),
+        "terms": terms(&sol.terms12), "terms21": terms(&sol.terms21),
+        "energy": sol.energy, "energy_one_sided": sol.init12.energy + sol.init21.energy,
+        "residual": sol.residual, "residual_one_sided": coupled::residual(sol.init12.c.as_ref(), sol.init21.c.as_ref()).norm_l2(),
+        "outer": sol.outer.iter().map(|s| serde_json::json!({"mu_c": s.mu_c, "residual": s.residual, "energy": s.energy, "iterations": s.iterations})).collect::<Vec<_>>(),
+        "method": "coupled", "iterations": sol.n_iter, "evaluations": sol.n_eval, "converged": sol.converged, "seconds": secs,
+    });
+    Outputs::with(|o| {
+        o.add_matrix(args.output.as_deref(), sol.c12.as_ref())?;
+        if let Some(p) = &args.c21_out {
+            o.add_matrix(Some(p), sol.c21.as_ref())?;
+        }
+        match &args.report {
+            Some(p) => o.add_json(Some(p), &report),
+            None => Ok(()),
+        }
     })
 }

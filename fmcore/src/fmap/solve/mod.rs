@@ -12,8 +12,13 @@
 //! gradient ([`crate::numerics::pcg`]) with the preconditioner of [`precond`], or, when only
 //! descriptor preservation and the Laplacian mask are on, in closed form row by row
 //! ([`closed_form`], course section 2.4.4).
+//!
+//! [`coupled`]: both directions at once, `C12 C21 = I` (course section 3.4).
+//! [`completion`]: the map as a low-rank matrix completion, `C12 = P Q^T` (course section 3.5).
 
 mod closed_form;
+pub mod completion;
+pub mod coupled;
 mod precond;
 mod quadratic;
 
