@@ -88,6 +88,8 @@ fn invocations() -> Vec<(&'static str, Vec<&'static str>)> {
         ("fm-vf-design", vec!["{S.npz}", "-k", "10", "--basis", "8", "--killing", "2", "-o", "@out.npz"]),
         ("fm-flowmap", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--init", "{P.npy}", "--basis", "6", "--steps", "2", "-o", "@out.npy"]),
         ("fm-p2p", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--cpd", "--iters", "3", "-o", "@out.npy"]),
+        ("fm-solve", vec!["{S.npz}", "{S.npz}", "--descr1", "{D.npy}", "--descr2", "{D.npy}", "-k", "8", "--coupled", "-o", "@out.npy", "--c21-out", "@c21.npy"]),
+        ("fm-mc", vec!["{S.npz}", "{S.npz}", "--f1", "{D.npy}", "--f2", "{D.npy}", "-k", "5", "--k-prime", "10", "-o", "@out.npy", "--p2p-out", "@p.npy"]),
     ]
 }
 
