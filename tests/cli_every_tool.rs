@@ -90,6 +90,8 @@ fn invocations() -> Vec<(&'static str, Vec<&'static str>)> {
         ("fm-p2p", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--cpd", "--iters", "3", "-o", "@out.npy"]),
         ("fm-jointdiag", vec!["{S.npz}", "{S.npz}", "--f1", "{D.npy}", "--f2", "{D.npy}", "-k", "4", "--k-prime", "8", "-o", "@out.npz", "--p2p-out", "@p.npy"]),
         ("fm-psc", vec!["{S.npz}", "{S.npz}", "--f1", "{D.npy}", "--f2", "{D.npy}", "-k", "10", "-o", "@out.npy", "--perm-out", "@perm.npy"]),
+        ("fm-solve", vec!["{S.npz}", "{S.npz}", "--descr1", "{D.npy}", "--descr2", "{D.npy}", "-k", "8", "--coupled", "-o", "@out.npy", "--c21-out", "@c21.npy"]),
+        ("fm-mc", vec!["{S.npz}", "{S.npz}", "--f1", "{D.npy}", "--f2", "{D.npy}", "-k", "5", "--k-prime", "10", "-o", "@out.npy", "--p2p-out", "@p.npy"]),
     ]
 }
 
