@@ -9,6 +9,13 @@ once unpinned; the faster is quoted. Best of --repeat runs each. Results agree t
 
 Cases: the bundled FAUST_r tr_reg_000 (4999 vertices), LPS FAUST 15k when ../shared/data is
 present, and that mesh subdivided 4:1 twice (about 240k vertices, written to a temp dir).
+
+Robust rows (issue 26; --no-robust skips them): `fm-laplace --laplacian robust` against
+robust_laplacian.mesh_laplacian on the 15k mesh, and `fm-laplace CLOUD.npy` (the point cloud
+Laplacian, 30 neighbours) against robust_laplacian.point_cloud_laplacian on 100k points sampled
+uniformly (by area, seeded) on that mesh (a seeded unit sphere without ../shared/data); the
+package is timed in-process from np.load to np.savez (its import not counted), single-threaded
+as it is; fm-laplace with --threads 1 and with the default threads (all cores).
 """
 import argparse
 import json
@@ -87,6 +94,82 @@ def time_pyfm(path, out, rep, pinned):
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+ROBUST_SNIPPET = r"""
+import sys, time, json, numpy as np, robust_laplacian
+kind, path, out, rep = sys.argv[1:5]
+best = 1e9
+for _ in range(int(rep)):
+    t = time.perf_counter()
+    if kind == "cloud":
+        p = np.load(path)
+        L, M = robust_laplacian.point_cloud_laplacian(p)
+    else:
+        from pyFM.mesh import file_utils
+        v, f = file_utils.read_off(path)
+        L, M = robust_laplacian.mesh_laplacian(np.asarray(v), np.asarray(f))
+    L = L.tocsc()
+    np.savez(out, W_data=L.data, W_indices=L.indices, W_indptr=L.indptr, W_shape=L.shape, M=M.diagonal())
+    best = min(best, time.perf_counter() - t)
+print(json.dumps(best))
+"""
+
+
+def time_robust_ref(kind, path, out, rep):
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-c", ROBUST_SNIPPET, kind, str(path), str(out), str(rep)], env=env,
+                       check=True, capture_output=True, text=True)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def time_rust_args(args, rep):
+    best = 1e9
+    for _ in range(rep):
+        t = time.perf_counter()
+        subprocess.run([str(BIN), *map(str, args)], check=True)
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def sample_surface(v, f, n, seed=26):
+    """n points uniformly on a triangle mesh (area-weighted face choice, uniform barycentrics)."""
+    rng = np.random.default_rng(seed)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    fi = rng.choice(len(f), n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    return ((1 - s)[:, None] * a[fi] + (s * (1 - r2))[:, None] * b[fi] + (s * r2)[:, None] * c[fi])
+
+
+def robust_rows(td, big, rep):
+    """The robust rows: (case, n, ours 1 thread, ours all threads, reference, agreement)."""
+    rows = []
+    if big.exists():
+        from pyFM.mesh import file_utils
+        v, f = file_utils.read_off(str(big))
+        v, f = np.asarray(v), np.asarray(f)
+        ours, theirs = td / "r_ours.npz", td / "r_ref.npz"
+        t1 = time_rust_args([big, "--laplacian", "robust", "-o", ours, "--threads", "1", "-q"], rep)
+        tn = time_rust_args([big, "--laplacian", "robust", "-o", ours, "-q"], rep)
+        tr = time_robust_ref("mesh", big, theirs, rep)
+        rows.append(("robust mesh lps 15k", len(v), t1, tn, tr, agree(ours, theirs)))
+        pts = sample_surface(v, f, 100_000)
+        label = "robust cloud 100k (lps 15k)"
+    else:
+        rng = np.random.default_rng(26)
+        pts = rng.standard_normal((100_000, 3))
+        pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+        label = "robust cloud 100k (sphere)"
+    cloud = td / "cloud.npy"
+    np.save(cloud, pts)
+    ours, theirs = td / "c_ours.npz", td / "c_ref.npz"
+    t1 = time_rust_args([cloud, "-o", ours, "--threads", "1", "-q"], rep)
+    tn = time_rust_args([cloud, "-o", ours, "-q"], rep)
+    tr = time_robust_ref("cloud", cloud, theirs, rep)
+    rows.append((label, len(pts), t1, tn, tr, agree(ours, theirs)))
+    return rows
+
+
 def agree(a, b):
     za, zb = np.load(a), np.load(b)
     import scipy.sparse as sp
@@ -101,6 +184,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-large", action="store_true", help="skip the ~240k-vertex case")
+    ap.add_argument("--no-robust", action="store_true", help="skip the robust Laplacian rows")
+    ap.add_argument("--robust-only", action="store_true", help="only the robust Laplacian rows")
     a = ap.parse_args()
     if not BIN.exists():
         sys.exit(f"{BIN} missing: cargo build --release -p fmtools --bin fm-laplace")
@@ -119,7 +204,7 @@ def main():
                 cases.append((f"15k subdivided x16", p))
         recs = []
         print(f"{'case':<22} {'n':>8} {'fm-laplace s':>13} {'pyFM 1-thr s':>13} {'pyFM unpinned s':>16} {'ratio':>7}  W rel / M rel")
-        for name, p in cases:
+        for name, p in ([] if a.robust_only else cases):
             with open(p) as fh:
                 fh.readline()
                 n = int(fh.readline().split()[0])
@@ -131,9 +216,24 @@ def main():
             print(f"{name:<22} {n:>8} {tr:>13.3f} {tp1:>13.3f} {tp2:>16.3f} {min(tp1, tp2) / tr:>6.1f}x  {rw:.1e} / {rm:.1e}")
             recs.append(dict(case=name, vertices=n, ours_s=round(tr, 4), pyfm_pinned_s=round(tp1, 4),
                              pyfm_unpinned_s=round(tp2, 4), ratio=round(min(tp1, tp2) / tr, 2), W_rel=rw, M_rel=rm))
-    md = ["| case | vertices | fm-laplace (s) | pyFM pinned (s) | pyFM unpinned (s) | ratio |", "|---|---|---|---|---|---|"]
-    md += [f"| {r['case']} | {r['vertices']} | {r['ours_s']:.3f} | {r['pyfm_pinned_s']:.3f} | {r['pyfm_unpinned_s']:.3f} | "
-           f"{r['ratio']:.1f}x |" for r in recs]
+        rrecs = []
+        if not a.no_robust:
+            print(f"{'robust case':<28} {'n':>8} {'ours 1-thr s':>13} {'ours all s':>11} {'robust_laplacian s':>19} {'ratio':>7}  W rel / M rel")
+            for name, n, t1, tn, tr, (rw, rm) in robust_rows(td, big, a.repeat):
+                print(f"{name:<28} {n:>8} {t1:>13.3f} {tn:>11.3f} {tr:>19.3f} {tr / t1:>6.1f}x  {rw:.1e} / {rm:.1e}")
+                rrecs.append(dict(case=name, vertices=n, ours_s=round(t1, 4), ours_all_threads_s=round(tn, 4),
+                                  robust_laplacian_s=round(tr, 4), ratio=round(tr / t1, 2), W_rel=rw, M_rel=rm))
+    md = []
+    if recs:
+        md = ["| case | vertices | fm-laplace (s) | pyFM pinned (s) | pyFM unpinned (s) | ratio |", "|---|---|---|---|---|---|"]
+        md += [f"| {r['case']} | {r['vertices']} | {r['ours_s']:.3f} | {r['pyfm_pinned_s']:.3f} | {r['pyfm_unpinned_s']:.3f} | "
+               f"{r['ratio']:.1f}x |" for r in recs]
+    if rrecs:
+        md += ["", "| robust case | points | fm-laplace 1 thread (s) | fm-laplace all threads (s) | robust_laplacian (s) | ratio (1 thread) | W rel / M rel |",
+               "|---|---|---|---|---|---|---|"]
+        md += [f"| {r['case']} | {r['vertices']} | {r['ours_s']:.3f} | {r['ours_all_threads_s']:.3f} | "
+               f"{r['robust_laplacian_s']:.3f} | {r['ratio']:.1f}x | {r['W_rel']:.1e} / {r['M_rel']:.1e} |" for r in rrecs]
+    recs = recs + rrecs
     write_result("bench-laplace", recs, markdown="\n".join(md))
 
 

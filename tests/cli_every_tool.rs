@@ -23,6 +23,8 @@ enum Kind {
     Mesh,
     Npz,
     Npy,
+    /// A text point cloud (`.xyz`).
+    Cloud,
 }
 
 /// A bad input: its file and whether every tool must refuse it.
@@ -60,6 +62,13 @@ fn good_inputs(d: &TempDir) {
     let field: Vec<f64> = (0..nf).flat_map(|_| [0.0, 0.0, 0.0]).collect();
     d.write("V.npy", npy_f64(&[nf, 3], &field));
     d.write("I.npy", npy_i64(&[2], &[0, 5]));
+    // The sphere's vertices as point clouds (issue 26): text and (n, 3) .npy.
+    d.write("c.xyz", cloud_text(&m.vertices));
+    d.write("c.npy", npy_f64(&[n, 3], &m.vertices_flat()));
+}
+
+fn cloud_text(pts: &[[f64; 3]]) -> String {
+    pts.iter().map(|p| format!("{:?} {:?} {:?}\n", p[0], p[1], p[2])).collect()
 }
 
 /// Every tool with one working invocation; `{x}` is an input slot (the file `x` in the scratch
@@ -69,6 +78,9 @@ fn invocations() -> Vec<(&'static str, Vec<&'static str>)> {
         ("fm-laplace", vec!["{m.off}", "-o", "@out.npz"]),
         ("fm-eigs", vec!["{m.off}", "-k", "8", "-o", "@out.npz"]),
         ("fm-eigs", vec!["{L.npz}", "-k", "8", "-o", "@out.npz"]),
+        ("fm-laplace", vec!["{c.xyz}", "-o", "@out.npz"]),
+        ("fm-laplace", vec!["{c.npy}", "-o", "@out.npz"]),
+        ("fm-eigs", vec!["{c.xyz}", "-k", "8", "-o", "@out.npz"]),
         ("fm-descriptors", vec!["{S.npz}", "--kind", "hks", "-n", "4", "-o", "@out.npy"]),
         ("fm-solve", vec!["{S.npz}", "{S.npz}", "--descr1", "{D.npy}", "--descr2", "{D.npy}", "-k", "10", "-o", "@out.npy"]),
         ("fm-zoomout", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--k-final", "14", "-o", "@out.npy", "--p2p-out", "@p.npy"]),
@@ -96,6 +108,8 @@ fn kind_of(name: &str) -> Kind {
         Kind::Npz
     } else if name.ends_with(".npy") {
         Kind::Npy
+    } else if name.ends_with(".xyz") {
+        Kind::Cloud
     } else {
         Kind::Mesh
     }
@@ -109,6 +123,7 @@ fn bad_inputs(dir: &Path, kind: Kind, ext: &str) -> Vec<Bad> {
         Kind::Mesh => &["off", "obj", "ply"],
         Kind::Npz => &["npz"],
         Kind::Npy => &["npy", "vts"],
+        Kind::Cloud => &[],
     };
     let mut out = Vec::new();
     let mut add = |name: String, bytes: &[u8], must_fail: bool| {
@@ -135,8 +150,19 @@ fn bad_inputs(dir: &Path, kind: Kind, ext: &str) -> Vec<Bad> {
     }
     add(format!("bad-empty.{ext}"), b"", true);
     add(format!("bad-garbage.{ext}"), b"this is not a shape\n\x00\x01\x02 nor a matrix\n", true);
+    if kind == Kind::Cloud {
+        // Point cloud specific: a duplicated point, fewer points than neighbours (30), NaN, a
+        // line of two numbers.
+        let sphere = icosphere(2).vertices;
+        let mut dup = sphere.clone();
+        dup[100] = dup[3];
+        add(format!("bad-duplicate.{ext}"), cloud_text(&dup).as_bytes(), true);
+        add(format!("bad-few.{ext}"), cloud_text(&sphere[..20]).as_bytes(), true);
+        add(format!("bad-nan.{ext}"), b"0 0 0\n1 0 0\nnan 0 1\n", true);
+        add(format!("bad-short.{ext}"), b"0 0 0\n1 0\n", true);
+    }
     let other = match kind {
-        Kind::Npz | Kind::Mesh => npy_f64(&[2, 2], &[1.0, 0.0, 0.0, 1.0]),
+        Kind::Npz | Kind::Mesh | Kind::Cloud => npy_f64(&[2, 2], &[1.0, 0.0, 0.0, 1.0]),
         Kind::Npy => {
             // A zip archive where an array is expected.
             let mut z = fmcore::io::npy::NpzOut::new();

@@ -616,6 +616,61 @@ pub fn clean_laplacian_with(
     Ok((lap, mesh))
 }
 
+/// A mesh or a point cloud (`.xyz`/`.txt`, `.npy` (n, 3), PLY without faces): a point cloud is
+/// a [`Mesh`] with no faces.
+pub fn read_shape(path: &str) -> Result<Mesh> {
+    let bytes = read_input(path)?;
+    fmcore::io::cloud::read_shape(&bytes, path).map_err(|e| e.context(display_name(path)))
+}
+
+/// fm-laplace and fm-eigs on a mesh or a point cloud: `--laplacian` (None = cotan for a mesh,
+/// robust for a point cloud), `--mollify`, `--neighbors` (point clouds only). A point cloud has
+/// the robust Laplacian only, with the lumped mass.
+#[allow(clippy::too_many_arguments)]
+pub fn shape_laplacian(
+    tool: &str,
+    quiet: bool,
+    name: &str,
+    shape: &Mesh,
+    kind: MassKind,
+    laplacian: Option<&str>,
+    mollify: Option<f64>,
+    neighbors: Option<usize>,
+) -> Result<(Laplacian, Mesh, Option<fmcore::operators::point_cloud_laplacian::PointCloudInfo>)> {
+    if !shape.is_point_cloud() {
+        if neighbors.is_some() {
+            return Err(FmError::usage("--neighbors applies to point clouds only (this input is a mesh)"));
+        }
+        let robust = robust_choice(laplacian.unwrap_or("cotan"), mollify, kind)?;
+        let (lap, mesh) = clean_laplacian_with(tool, quiet, name, shape, kind, robust)?;
+        return Ok((lap, mesh, None));
+    }
+    match laplacian {
+        None | Some("robust") => {}
+        Some("cotan") => {
+            return Err(FmError::usage(format!(
+                "{name} is a point cloud: it has no cotan Laplacian (use --laplacian robust, the default for point clouds)"
+            )))
+        }
+        Some(other) => return Err(FmError::usage(format!("unknown --laplacian '{other}' (expected cotan or robust)"))),
+    }
+    let mollify = robust_choice("robust", mollify, kind)?.expect("robust");
+    let k = neighbors.unwrap_or(fmcore::operators::point_cloud_laplacian::DEFAULT_NEIGHBORS);
+    let (lap, info) = fmcore::operators::point_cloud_laplacian::point_cloud_laplacian(&shape.vertices, k, mollify)
+        .map_err(|e| if e.kind == fmcore::error::ErrorKind::Usage { e } else { e.context(name) })?;
+    if info.points_in_no_triangle > 0 {
+        warn(
+            tool,
+            quiet,
+            &format!(
+                "{name}: {} point(s) in no local triangle have zero mass and are left out of the eigenproblem",
+                info.points_in_no_triangle
+            ),
+        );
+    }
+    Ok((lap, shape.clone(), Some(info)))
+}
+
 /// Refuse to dump binary data on a terminal.
 pub fn check_binary_stdout(path: Option<&str>) -> Result<()> {
     if matches!(path, None | Some("-")) && std::io::stdout().is_terminal() {

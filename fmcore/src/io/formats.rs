@@ -65,6 +65,9 @@ fn read_mesh_arrays(z: &mut NpzIn) -> Result<Option<Mesh>> {
             if v.ndim() != 2 || v.shape[1] != 3 || f.ndim() != 2 || f.shape[1] != 3 {
                 return Err(FmError::input("'vertices' and 'faces' must be (n, 3) and (m, 3)"));
             }
+            if f.shape[0] == 0 {
+                return Ok(None); // a point cloud's Laplacian: no surface to hand on
+            }
             Mesh::from_flat(&v.data, &f.data).map(Some)
         }
         _ => Ok(None),
@@ -73,6 +76,11 @@ fn read_mesh_arrays(z: &mut NpzIn) -> Result<Option<Mesh>> {
 
 /// Serialise a Laplacian (and its mesh) as the fm-laplace `.npz`.
 pub fn laplacian_to_npz(lap: &Laplacian, mesh: &Mesh) -> Result<Vec<u8>> {
+    laplacian_to_npz_with(lap, mesh, None)
+}
+
+/// [`laplacian_to_npz`], with a point cloud's triangle soup as `cloud_triangles` (m, 3) int64.
+pub fn laplacian_to_npz_with(lap: &Laplacian, mesh: &Mesh, soup: Option<&[[usize; 3]]>) -> Result<Vec<u8>> {
     let mut out = NpzOut::new();
     add_csc(&mut out, "W", &lap.stiffness);
     match &lap.mass {
@@ -82,6 +90,10 @@ pub fn laplacian_to_npz(lap: &Laplacian, mesh: &Mesh) -> Result<Vec<u8>> {
         Mass::Full(m) => add_csc(&mut out, "M", m),
     }
     add_mesh(&mut out, mesh);
+    if let Some(t) = soup {
+        let flat: Vec<i64> = t.iter().flat_map(|f| f.iter().map(|&v| v as i64)).collect();
+        out.add("cloud_triangles", npy_i64(&[t.len(), 3], &flat));
+    }
     out.to_bytes()
 }
 

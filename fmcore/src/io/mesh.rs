@@ -524,8 +524,15 @@ fn plural(name: &str) -> String {
     }
 }
 
-/// Parse a PLY file.
+/// Parse a PLY file (a triangle mesh: at least one face).
 pub fn read_ply(bytes: &[u8]) -> Result<Mesh> {
+    let mesh = read_ply_any(bytes)?;
+    empty_check(mesh.n_vertices(), mesh.n_faces())?;
+    Ok(mesh)
+}
+
+/// Parse a PLY file that may have no face element or no faces (a point cloud).
+pub fn read_ply_any(bytes: &[u8]) -> Result<Mesh> {
     if !(bytes.starts_with(b"ply\n") || bytes.starts_with(b"ply\r\n")) {
         return Err(FmError::input("not a PLY file (does not start with the line 'ply')"));
     }
@@ -710,7 +717,9 @@ fn read_ply_body(elements: &[Element], src: &mut dyn PlySource, header_lines: Op
         }
     }
     let nv = n_vertices_declared.ok_or_else(|| FmError::input("PLY file has no vertex element"))?;
-    empty_check(nv, faces.len())?;
+    if nv == 0 {
+        empty_check(nv, faces.len())?;
+    }
     if let Some((fi, v)) = faces.iter().enumerate().find_map(|(i, f)| f.iter().find(|&&v| v >= nv).map(|&v| (i, v))) {
         return Err(FmError::input(format!("triangle {fi} has vertex index {v} out of range (mesh has {nv} vertices)")));
     }

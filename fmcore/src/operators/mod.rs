@@ -10,6 +10,8 @@
 //!
 //! * [`robust_laplacian`]: the robust (tufted intrinsic Delaunay) Laplacian of Sharp and Crane
 //!   2020 for non-manifold meshes and bad triangles: the same types as [`laplacian`].
+//! * [`point_cloud_laplacian`]: the same paper's Laplacian of a point cloud (local Delaunay
+//!   triangulations of kNN patches, their union's tufted Laplacian / 3).
 //!
 //! Gradients and divergences come from the mesh's cached [`crate::shape::Geometry`].
 //! * [`vector_field`]: tangent face fields, the derivation operator D_V (hat basis and reduced),
@@ -22,5 +24,6 @@ pub mod advection;
 pub mod laplacian;
 pub mod multiplication;
 pub mod orientation;
+pub mod point_cloud_laplacian;
 pub mod robust_laplacian;
 pub mod vector_field;

@@ -40,7 +40,7 @@ pub const DEFAULT_MOLLIFY: f64 = 1e-5;
 pub const DELAUNAY_EPS: f64 = 1e-6;
 
 /// What the construction found and did.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct RobustInfo {
     /// Unique undirected edges of the input.
     pub edges: usize,
@@ -92,7 +92,7 @@ fn layout_vertex(pa: [f64; 2], pb: [f64; 2], l_bc: f64, l_ca: f64) -> [f64; 2] {
 }
 
 /// geometry-central's `Vector3::buildTangentBasis` (a right-handed frame around `v`).
-fn tangent_basis(v: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+pub(crate) fn tangent_basis(v: [f64; 3]) -> ([f64; 3], [f64; 3]) {
     let unit = |a: [f64; 3]| {
         let r = 1.0 / norm(a);
         [a[0] * r, a[1] * r, a[2] * r]
@@ -292,6 +292,10 @@ fn tufted_cover(mesh: &Mesh, mollify: f64, info: &mut RobustInfo) -> Cover {
             dot(by, o).atan2(dot(bx, o))
         };
         if fh.len() > 2 {
+            // geometry-central lists an edge's halfedges from the first one seen, then the
+            // others latest first (its sibling cycle); the sort below is stable, so faces at the
+            // same angle (coincident copies, as in a point cloud's triangle soup) keep that order.
+            fh[1..].reverse();
             let mut keyed: Vec<(f64, usize)> = fh.iter().map(|&h| (angle(h), h)).collect();
             keyed.sort_by(|a, b| b.0.partial_cmp(&a.0).unwrap_or(std::cmp::Ordering::Equal));
             fh = keyed.into_iter().map(|(_, h)| h).collect();
@@ -389,6 +393,79 @@ pub fn robust_laplacian(mesh: &Mesh, mollify: f64) -> Result<(Laplacian, RobustI
         return Err(FmError::input("every face has zero area: no Laplacian"));
     }
     Ok((Laplacian { stiffness, mass: Mass::Diagonal(mass), info }, rinfo))
+}
+
+/// `fm-laplace --check`: the mesh report, and what the robust Laplacian does with the mesh.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MeshReportRobust {
+    #[serde(flatten)]
+    pub mesh: crate::shape::check::MeshReport,
+    /// The robust Laplacian of the cleaned mesh (at the given mollification).
+    pub robust_laplacian: RobustReport,
+}
+
+/// What the robust Laplacian did (see the module documentation).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RobustReport {
+    /// Relative mollification used.
+    pub mollify: f64,
+    /// The length added to every edge so that each triangle satisfies the triangle inequality
+    /// by mollify x mean edge length (0 when none was needed).
+    pub mollify_epsilon: f64,
+    /// Non-manifold edges: their faces are sorted by angle around the edge and each face is
+    /// glued to the next (the tufted cover), so every cover edge has exactly two sides.
+    pub nonmanifold_edges_glued: usize,
+    /// Boundary edges: the face's two sheets are glued to each other along them.
+    pub boundary_edges_glued: usize,
+    /// Non-manifold (pinched) vertices: kept as one vertex, one row of W; the fans meet only there.
+    pub nonmanifold_vertices_kept: usize,
+    /// Intrinsic Delaunay edge flips on the cover (each removes a negative cotan weight).
+    pub flips: usize,
+    /// Negative off-diagonal entries of the cotan W of the same (cleaned) mesh: what the flips remove.
+    pub cotan_negative_weights: usize,
+    /// Smallest off-diagonal entry of the robust W (>= -1e-6 after the flips).
+    pub robust_min_offdiagonal: f64,
+}
+
+/// The mesh report of `mesh` (any mesh with indices in range and at least one face) and the
+/// robust Laplacian's treatment of its cleaned version.
+pub fn check_mesh_robust(mesh: &Mesh, mollify: f64) -> MeshReportRobust {
+    let report = crate::shape::check::check_mesh(mesh);
+    let (clean, _) = crate::shape::check::clean_mesh(mesh);
+    let (w, _, info) = robust_stiffness_mass(&clean, mollify);
+    let offdiag_min = |a: &SparseColMat<usize, f64>| {
+        let mut lo = 0.0f64;
+        let mut neg = 0usize;
+        for j in 0..a.ncols() {
+            for p in a.col_ptr()[j]..a.col_ptr()[j + 1] {
+                // W's off-diagonal entries are minus the edge weights.
+                if a.row_idx()[p] != j {
+                    let wgt = -a.val()[p];
+                    lo = lo.min(wgt);
+                    if wgt < 0.0 {
+                        neg += 1;
+                    }
+                }
+            }
+        }
+        (lo, neg / 2)
+    };
+    let cot = super::laplacian::cotan_stiffness(&crate::shape::geometry::Geometry::new(&clean));
+    let (_, cot_neg) = offdiag_min(&cot);
+    let (rmin, _) = offdiag_min(&w);
+    MeshReportRobust {
+        robust_laplacian: RobustReport {
+            mollify,
+            mollify_epsilon: info.mollify_epsilon,
+            nonmanifold_edges_glued: info.nonmanifold_edges,
+            boundary_edges_glued: info.boundary_edges,
+            nonmanifold_vertices_kept: report.non_manifold_vertices,
+            flips: info.flips,
+            cotan_negative_weights: cot_neg,
+            robust_min_offdiagonal: rmin,
+        },
+        mesh: report,
+    }
 }
 
 #[cfg(test)]

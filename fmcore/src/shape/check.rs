@@ -45,6 +45,10 @@ pub struct MeshReport {
     pub duplicate_faces: usize,
     /// Edges in more than two faces.
     pub non_manifold_edges: usize,
+    /// Vertices whose faces form more than one fan (faces joined through edges at the vertex):
+    /// pinch points such as two cones tip to tip. Vertices on a non-manifold edge are not
+    /// counted here unless they are pinched too.
+    pub non_manifold_vertices: usize,
     /// Edges in exactly one face.
     pub boundary_edges: usize,
     pub boundary_loops: usize,
@@ -85,6 +89,7 @@ pub fn check_mesh(mesh: &Mesh) -> MeshReport {
     let mut seen_faces: FastMap<[usize; 3], ()> = fast_map(mesh.n_faces());
     let (mut duplicate, mut repeated) = (0, 0);
     let mut kept = 0usize;
+    let mut kept_faces: Vec<[usize; 3]> = Vec::with_capacity(mesh.n_faces());
     for f in &mesh.faces {
         for k in 0..3 {
             used[f[k]] = true;
@@ -101,6 +106,7 @@ pub fn check_mesh(mesh: &Mesh) -> MeshReport {
             continue;
         }
         kept += 1;
+        kept_faces.push(*f);
         for k in 0..3 {
             let (a, b) = (f[k], f[(k + 1) % 3]);
             let e = edges.entry((a.min(b), a.max(b))).or_insert((0, 0));
@@ -157,6 +163,7 @@ pub fn check_mesh(mesh: &Mesh) -> MeshReport {
         repeated_index_faces: repeated,
         duplicate_faces: duplicate,
         non_manifold_edges: nonmanifold,
+        non_manifold_vertices: pinched_vertices(n, &kept_faces),
         boundary_edges: boundary,
         boundary_loops,
         inconsistently_oriented_edges: misoriented,
@@ -169,6 +176,56 @@ pub fn check_mesh(mesh: &Mesh) -> MeshReport {
         closed: boundary == 0 && nonmanifold == 0,
         edge_manifold: nonmanifold == 0,
     }
+}
+
+/// Vertices whose incident faces form more than one fan (see [`MeshReport`]).
+pub fn pinched_vertices(n: usize, faces: &[[usize; 3]]) -> usize {
+    // Faces per vertex (CSR).
+    let mut start = vec![0usize; n + 1];
+    for f in faces {
+        for &v in f {
+            start[v + 1] += 1;
+        }
+    }
+    for v in 0..n {
+        start[v + 1] += start[v];
+    }
+    let mut fill = start.clone();
+    let mut inc = vec![0usize; start[n]];
+    for (fi, f) in faces.iter().enumerate() {
+        for &v in f {
+            inc[fill[v]] = fi;
+            fill[v] += 1;
+        }
+    }
+    let mut count = 0;
+    let mut other: Vec<(usize, usize)> = Vec::new();
+    for v in 0..n {
+        let local = &inc[start[v]..start[v + 1]];
+        if local.len() < 2 {
+            continue;
+        }
+        // Faces at v sharing an edge (v, w) are in the same fan.
+        other.clear();
+        for (li, &fi) in local.iter().enumerate() {
+            for &w in &faces[fi] {
+                if w != v {
+                    other.push((w, li));
+                }
+            }
+        }
+        other.sort_unstable();
+        let mut dsu = Dsu::new(local.len());
+        for pair in other.windows(2) {
+            if pair[0].0 == pair[1].0 {
+                dsu.union(pair[0].1, pair[1].1);
+            }
+        }
+        if (0..local.len()).filter(|&i| dsu.find(i) == i).count() > 1 {
+            count += 1;
+        }
+    }
+    count
 }
 
 /// The clean-up applied before a Laplacian is built (fm-laplace, fm-eigs):

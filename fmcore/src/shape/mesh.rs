@@ -4,7 +4,9 @@
 
 use crate::error::{FmError, Result};
 
-/// A triangle mesh: `vertices` (n, 3) and `faces` (m, 3) of 0-based vertex indices.
+/// A triangle mesh: `vertices` (n, 3) and `faces` (m, 3) of 0-based vertex indices. A point
+/// cloud ([`crate::io::cloud`]) is a `Mesh` with no faces ([`Mesh::is_point_cloud`]): every
+/// spectral tool works from its Laplacian, the tools that need a surface refuse it.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Mesh {
     pub vertices: Vec<[f64; 3]>,
@@ -37,6 +39,10 @@ impl Mesh {
     }
     pub fn n_faces(&self) -> usize {
         self.faces.len()
+    }
+    /// No faces: the points of a point cloud.
+    pub fn is_point_cloud(&self) -> bool {
+        self.faces.is_empty()
     }
 
     /// Checks every consumer relies on: at least one face, indices in range, finite coordinates.

@@ -6,7 +6,7 @@ use fmcore::spectral::eigs::{laplacian_eigs, EigsOptions};
 use fmcore::error::{FmError, Result};
 use fmcore::{io::formats::laplacian_from_npz, Spectrum};
 use fmcore::operators::laplacian::MassKind;
-use fmtools::{check_binary_stdout, clean_laplacian_with, display_name, robust_choice, read_input, warn, CommonArgs, Outputs, Progress};
+use fmtools::{check_binary_stdout, display_name, read_input, shape_laplacian, warn, CommonArgs, Outputs, Progress};
 
 const TOOL: &str = "fm-eigs";
 
@@ -14,8 +14,9 @@ const TOOL: &str = "fm-eigs";
 #[command(
     name = "fm-eigs",
     version,
-    about = "The k smallest Laplace-Beltrami eigenpairs of a triangle mesh (spectrum .npz)",
-    long_about = "Reads a triangle mesh (OFF, OBJ, PLY; cleaned and assembled exactly like fm-laplace) or an \
+    about = "The k smallest Laplace-Beltrami eigenpairs of a triangle mesh or point cloud (spectrum .npz)",
+    long_about = "Reads a triangle mesh (OFF, OBJ, PLY; cleaned and assembled exactly like fm-laplace), a point \
+cloud (.xyz/.txt, .npy (n, 3), PLY without faces; fm-laplace's point cloud Laplacian) or an \
 fm-laplace .npz (`-` = stdin, sniffed) and solves W phi = lambda M phi for the k smallest eigenvalues by \
 shift-invert block Krylov-Schur on a sparse Cholesky factor of W + s M (s = 0.01 / area).\n\n\
 Output .npz: evals (k,) ascending, evecs (n, k) float64 with Phi^T M Phi = I, mass (n,) the lumped vertex \
@@ -49,12 +50,16 @@ struct Args {
     #[arg(long, value_name = "KIND")]
     mass: Option<String>,
     /// Laplacian for a mesh input: cotan (default) or robust (Sharp and Crane 2020's tufted
-    /// intrinsic Delaunay Laplacian, as fm-laplace --laplacian robust).
+    /// intrinsic Delaunay Laplacian, as fm-laplace --laplacian robust). A point cloud input
+    /// (.xyz/.txt, .npy (n, 3), PLY without faces) has the robust one only.
     #[arg(long, value_name = "KIND")]
     laplacian: Option<String>,
     /// Relative mollification of --laplacian robust (default 1e-5; 0 = none).
     #[arg(long, value_name = "EPS")]
     mollify: Option<f64>,
+    /// Point clouds: neighbours per local triangulation (default 30, as fm-laplace).
+    #[arg(long, value_name = "K")]
+    neighbors: Option<usize>,
     /// Residual tolerance of the shift-inverted problem, ||T x - theta x|| <= tol theta
     /// (ARPACK's test; bounds ||A^-1 (W phi - lambda M phi)||_M <= tol, A = W + s M).
     #[arg(long, default_value_t = 1e-12)]
@@ -100,9 +105,9 @@ fn body(args: &Args) -> Result<()> {
         if args.mass.is_some() {
             return Err(FmError::usage("--mass applies to mesh inputs only (the Laplacian .npz carries its mass)"));
         }
-        if args.laplacian.is_some() || args.mollify.is_some() {
+        if args.laplacian.is_some() || args.mollify.is_some() || args.neighbors.is_some() {
             return Err(FmError::usage(
-                "--laplacian and --mollify apply to mesh inputs only (the Laplacian .npz carries its matrices)",
+                "--laplacian, --mollify and --neighbors apply to mesh and point cloud inputs only (the Laplacian .npz carries its matrices)",
             ));
         }
         let (lap, mesh) = laplacian_from_npz(bytes).map_err(|e| e.context(name))?;
@@ -121,11 +126,12 @@ fn body(args: &Args) -> Result<()> {
         (lap, mesh)
     } else {
         let kind: MassKind = args.mass.as_deref().unwrap_or("barycentric").parse()?;
-        let robust = robust_choice(args.laplacian.as_deref().unwrap_or("cotan"), args.mollify, kind)?;
-        let mesh = fmcore::io::mesh::read_mesh(&bytes, &args.input).map_err(|e| e.context(name))?;
+        let shape = fmcore::io::cloud::read_shape(&bytes, &args.input).map_err(|e| e.context(name))?;
         drop(bytes);
-        let (lap, mesh) = clean_laplacian_with(TOOL, quiet, name, &mesh, kind, robust)?;
-        (lap, Some(mesh))
+        let (lap, shape, _) =
+            shape_laplacian(TOOL, quiet, name, &shape, kind, args.laplacian.as_deref(), args.mollify, args.neighbors)?;
+        // A point cloud's spectrum stores no surface (the tools that need one ask for a mesh).
+        (lap, if shape.is_point_cloud() { None } else { Some(shape) })
     };
     if let Some(m) = &mesh {
         if m.n_vertices() != lap.stiffness.nrows() {
