@@ -68,7 +68,9 @@ fn malformed_meshes() {
     expect_fail(&dir, "points.obj", b"v 0 0 0\nv 1 0 0\n", 1, "empty mesh (2 vertices, 0 faces)");
 
     // Unknown extension with unrecognisable content; a known mesh with an unknown extension is fine.
-    expect_fail(&dir, "mesh.xyz", b"1 2 3\n4 5 6\n", 1, "unknown mesh format (expected .off, .obj or .ply)");
+    // .xyz is a point cloud (issue 26): two points are too few for 30 neighbours.
+    expect_fail(&dir, "mesh.xyz", b"1 2 3\n4 5 6\n", 1, "the point cloud has 2 points, too few for 30 neighbours");
+    expect_fail(&dir, "mesh.vrml", b"#VRML V2.0\n", 1, "unknown mesh format (expected .off, .obj or .ply)");
     let p = dir.join("mesh.data");
     std::fs::write(&p, &ply).unwrap();
     let o = run(LAPLACE, &[p.to_str().unwrap(), "-o", dir.join("L.npz").to_str().unwrap()], None);

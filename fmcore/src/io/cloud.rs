@@ -114,10 +114,7 @@ pub fn read_shape(bytes: &[u8], name: &str) -> Result<Mesh> {
         }
     }
     read_mesh(bytes, name)
-        .map_err(|e| if e.to_string().starts_with("unknown mesh format") { FmError::input(UNKNOWN) } else { e })
 }
-
-const UNKNOWN: &str = "unknown shape format (expected a mesh .off, .obj, .ply or a point cloud .xyz, .txt, .npy, .ply)";
 
 #[cfg(test)]
 mod tests {
