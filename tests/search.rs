@@ -3,9 +3,11 @@
 //!     shuffled (seeded): fm-search | fm-zoomout recovers the shuffle on at least 95 % of the
 //!     vertices (the left-right flip, which the intrinsic eigenfunctions cannot tell apart, is
 //!     rejected by the orientation score), and the report ranks the candidates by orientation.
-//! (2) FAUST_r tr_reg_000 <- tr_reg_013 (`../shared/data/faust_r_5k`), a pair that the plain
+//! (2) FAUST_r (`../shared/data/faust_r_5k`) tr_reg_000 <- tr_reg_013, a pair that the plain
 //!     descriptor pipeline (fm-solve with WKS and the orientation term, then ZoomOut) maps
-//!     wrongly (mean error above 10 x100): fm-search | fm-zoomout brings it below 3.
+//!     wrongly (mean error above 10 x100): fm-search | fm-zoomout brings it below 3; and
+//!     000 <- 004, where the search alone fails and the descriptor pipeline does not: fm-search
+//!     --init (both refined, the better oriented kept) is below 3 on both.
 //! (3) Bad input: a spectrum without a mesh, too few eigenpairs, M out of range.
 
 use fmcore::io::npy::read_npy_i64;
@@ -66,9 +68,10 @@ fn rotated_shuffled_copy_is_recovered() {
     assert_eq!(cands.len(), 32);
     let best = cands[0]["orientation"].as_f64().unwrap();
     assert!(best > 0.9, "best orientation agreement {best}");
-    // Some candidate is the mirror image (orientation agreement near 0), and none beats the best.
+    // Some candidate is the mirror image (orientation agreement well below 1/2: the sampled
+    // maps at K = 30 fold some image triangles either way), and none beats the best.
     let worst = cands.iter().map(|c| c["orientation"].as_f64().unwrap()).fold(1.0, f64::min);
-    assert!(worst < 0.2, "no mirrored candidate among the 32 (lowest agreement {worst})");
+    assert!(worst < 0.35 && best - worst > 0.55, "no mirrored candidate among the 32 (agreement {worst} to {best})");
     assert!(cands.iter().all(|c| c["orientation"].as_f64().unwrap() <= best + 0.02));
 }
 
@@ -77,15 +80,11 @@ fn mean_error(report: &[u8]) -> f64 {
     v["mean"].as_f64().unwrap() * 100.0
 }
 
-#[test]
-fn faust_r_pair_that_the_descriptor_pipeline_flips() {
+/// FAUST_r pair `a <- b`: mean errors x100 of (the plain pipeline, fm-search | fm-zoomout,
+/// fm-search --init C50 --k-final 100).
+fn faust_r_errors(a: &str, b: &str) -> (f64, f64, f64) {
     let dir = common::shared_data("faust_r_5k");
-    let (a, b) = ("tr_reg_000", "tr_reg_013");
-    if !dir.join(format!("{b}.off")).exists() {
-        eprintln!("skipped: {} not found (FAUST_r)", dir.display());
-        return;
-    }
-    let d = tmpdir("faust-r");
+    let d = tmpdir(&format!("faust-r-{b}"));
     let off = |s: &str| dir.join(format!("{s}.off")).to_string_lossy().into_owned();
     let vts = |s: &str| dir.join(format!("corres/{s}.vts")).to_string_lossy().into_owned();
     for (s, name) in [(a, "s1"), (b, "s2")] {
@@ -93,17 +92,37 @@ fn faust_r_pair_that_the_descriptor_pipeline_flips() {
         run_ok(DESCR, [&d.p(&format!("{name}.npz")), "--kind", "wks", "-n", "100", "--k", "100", "-o", &d.p(&format!("{name}.wks.npy")), "-q"]);
     }
     let (s1, s2) = (d.p("s1.npz"), d.p("s2.npz"));
+    let err = |p: &str| mean_error(&run_ok(EVAL, [&off(a), &d.p(p), "--gt", &vts(a), &vts(b), "-q"]));
     // The plain pipeline (the demo's parameters).
     run_ok(SOLVE, [&s1, &s2, "--descr1", &d.p("s1.wks.npy"), "--descr2", &d.p("s2.wks.npy"), "-k", "50", "--w-orient", "1", "-o", &d.p("c50.npy"), "-q"]);
     run_ok(ZOOM, [&s1, &s2, &d.p("c50.npy"), "--k-final", "100", "-o", &d.p("cz.npy"), "--p2p-out", &d.p("pz.npy"), "-q"]);
-    let plain = mean_error(&run_ok(EVAL, [&off(a), &d.p("pz.npy"), "--gt", &vts(a), &vts(b), "-q"]));
     // The search instead of the descriptor solve.
     run_ok(SEARCH, [&s1, &s2, "-o", &d.p("c30.npy"), "-q"]);
     run_ok(ZOOM, [&s1, &s2, &d.p("c30.npy"), "--k-final", "100", "-o", &d.p("cs.npy"), "--p2p-out", &d.p("ps.npy"), "-q"]);
-    let searched = mean_error(&run_ok(EVAL, [&off(a), &d.p("ps.npy"), "--gt", &vts(a), &vts(b), "-q"]));
-    eprintln!("{a} <- {b}: plain pipeline {plain:.2}, fm-search + ZoomOut {searched:.2} (x100)");
-    assert!(plain > 10.0, "the plain pipeline no longer fails on this pair ({plain:.2}): pick another");
-    assert!(searched < 3.0, "fm-search + ZoomOut: {searched:.2}");
+    // Both, refined, the better oriented kept.
+    run_ok(SEARCH, [&s1, &s2, "--init", &d.p("c50.npy"), "--k-final", "100", "-o", &d.p("cb.npy"), "--p2p-out", &d.p("pb.npy"), "-q"]);
+    let e = (err("pz.npy"), err("ps.npy"), err("pb.npy"));
+    eprintln!("{a} <- {b}: plain {:.2}, search {:.2}, search --init {:.2} (x100)", e.0, e.1, e.2);
+    e
+}
+
+#[test]
+fn faust_r_pairs_where_one_initialisation_fails() {
+    let dir = common::shared_data("faust_r_5k");
+    if !dir.join("tr_reg_013.off").exists() {
+        eprintln!("skipped: {} not found (FAUST_r)", dir.display());
+        return;
+    }
+    // 000 <- 013: the descriptor solve lands in a flipped basin, the sign search does not.
+    let (plain, searched, both) = faust_r_errors("tr_reg_000", "tr_reg_013");
+    assert!(plain > 10.0, "the plain pipeline no longer fails on 000 <- 013 ({plain:.2}): pick another pair");
+    assert!(searched < 3.0, "fm-search | fm-zoomout on 000 <- 013: {searched:.2}");
+    assert!(both < 3.0, "fm-search --init on 000 <- 013: {both:.2}");
+    // 000 <- 004: the other way round (the search's best sampled candidate refines into the
+    // front-back rotation); the selection among refined maps keeps the descriptor solve's.
+    let (plain, searched, both) = faust_r_errors("tr_reg_000", "tr_reg_004");
+    assert!(searched > 10.0 && plain < 3.0, "000 <- 004 no longer splits the two initialisations ({plain:.2}, {searched:.2})");
+    assert!(both < 3.0, "fm-search --init on 000 <- 004: {both:.2}");
 }
 
 #[test]

@@ -57,6 +57,11 @@ impl Refined {
     pub fn p2p(&self, s1: &Spectrum, s2: &Spectrum, adjoint: bool) -> Result<Vec<usize>> {
         fmap_to_p2p_indexed(self.c12.as_ref(), s1.evecs.as_ref(), s2.evecs.as_ref(), adjoint, self.index.as_ref(), self.last_p2p.as_deref())
     }
+
+    /// The search index, for the next refinement on the same spectra.
+    pub fn take_index(&mut self) -> Option<ClusterIndex> {
+        self.index.take()
+    }
 }
 
 /// Spectral ICP (pyFM `icp_refine`): repeat { p2p_21 = NN(C12); C12 = Procrustes(Phi2^T M2

@@ -13,16 +13,29 @@
 //!    FPS, `samples` points each) from size m to `k_search`, with the least-squares update
 //!    `C = (Phi2s^T Phi2s)^-1 Phi2s^T Phi1s[p2p_21]` (the sampled rows are not M-orthonormal).
 //! 3. Each refined map is converted to a point map on all vertices and scored by its
-//!    **orientation agreement**: the area-weighted fraction of the faces of shape 2 whose image
+//!    **orientation agreement**: the fraction of the faces of shape 2 whose image
 //!    triangle on shape 1 (the three image vertices) has its normal on the same side as
 //!    shape 1's vertex normals there. A correct map of two consistently oriented meshes scores
 //!    near 1 (about 0.9 on FAUST_r: a few image triangles fold at the scale of one edge), the
-//!    mirror image near 0, a partial flip in between. The intrinsic residual (the mean distance
+//!    mirror image near 0, a partial flip in between. (Weighting the faces by area was
+//!    measured worse: on 39 FAUST_r pairs it preferred the rotation basin below more often,
+//!    14.8 mean error against 11.3 for the plain count.) The intrinsic residual (the mean distance
 //!    between the sampled embeddings after the last step) breaks near-ties.
 //!
-//! The best candidate then goes through an ordinary full ZoomOut (`refine::zoomout`). Cost:
-//! `2^(m-1)` sampled ZoomOuts, O(s^2 k) each per step, plus one n2 x n1 nearest-neighbour search
-//! in `k_search` dimensions per candidate for the score; no dense n x n matrix.
+//! 4. [`select`]: the best few distinct candidates (up to `basins`, from the top of the ranking:
+//!    two candidates are one basin when their maps differ by less than 20 % in Frobenius norm),
+//!    together with any other initial maps given (a descriptor solve, course 2.4), each go
+//!    through an ordinary full ZoomOut to `k_final` (course 7.2), and the refined map with the
+//!    highest orientation agreement wins. The sampled score sees mirror images; only the
+//!    refined maps tell the orientation-preserving front-back rotation of a human (front to back
+//!    and left to right, about 0.75-0.82) from the correct map (0.86-0.91). Measured on 37
+//!    FAUST_r pairs across subjects and poses: the descriptor pipeline alone 16.3 mean error
+//!    (x100), the search alone 28.3, the selection between them 11.3 (the better of the two,
+//!    known from the ground truth, 10.5).
+//!
+//! Cost: `2^(m-1)` sampled ZoomOuts, O(s^2 k) each per step, one n2 x n1 nearest-neighbour
+//! search in `k_search` dimensions per candidate for its score, and one full ZoomOut per
+//! selected basin; no dense n x n matrix.
 //!
 //! Needs triangle meshes with consistent orientation on both sides (the score is extrinsic);
 //! point clouds have no orientation to score. Assumes the first m eigenfunctions correspond up
@@ -110,12 +123,11 @@ pub fn farthest_points(vertices: &[[f64; 3]], n: usize) -> Vec<usize> {
 }
 
 /// Orientation agreement of a point map `p2p_21` between two meshes (module docs): the
-/// area-weighted fraction of the faces of mesh 2 whose image triangle on mesh 1 is oriented like
+/// fraction of the faces of mesh 2 whose image triangle on mesh 1 is oriented like
 /// mesh 1 around it. Faces whose image is degenerate (two corners on one vertex) are left out;
 /// 0.5 when every image is degenerate.
 pub fn orientation_agreement(mesh1: &Mesh, mesh2: &Mesh, p2p_21: &[usize]) -> f64 {
     let geo1 = Geometry::new(mesh1);
-    let geo2 = Geometry::new(mesh2);
     // Area-weighted vertex normals of mesh 1 (face normals are unit; weight by area).
     let mut vn = vec![[0.0f64; 3]; mesh1.vertices.len()];
     for ((f, n), &a) in mesh1.faces.iter().zip(geo1.face_normals()).zip(geo1.face_areas()) {
@@ -126,7 +138,7 @@ pub fn orientation_agreement(mesh1: &Mesh, mesh2: &Mesh, p2p_21: &[usize]) -> f6
         }
     }
     let (mut agree, mut total) = (0.0, 0.0);
-    for (f, &a2) in mesh2.faces.iter().zip(geo2.face_areas()) {
+    for f in &mesh2.faces {
         let [i, j, k] = [p2p_21[f[0]], p2p_21[f[1]], p2p_21[f[2]]];
         if i == j || j == k || i == k {
             continue;
@@ -140,9 +152,9 @@ pub fn orientation_agreement(mesh1: &Mesh, mesh2: &Mesh, p2p_21: &[usize]) -> f6
         if s == 0.0 {
             continue;
         }
-        total += a2;
+        total += 1.0;
         if s > 0.0 {
-            agree += a2;
+            agree += 1.0;
         }
     }
     if total > 0.0 {
@@ -250,6 +262,74 @@ pub fn sign_search(s1: &Spectrum, s2: &Spectrum, opts: &SearchOptions, on_candid
             .then(if na && nb { a.residual.total_cmp(&b.residual) } else { b.orientation.total_cmp(&a.orientation) })
     });
     Ok(Search { candidates })
+}
+
+/// Keep the first candidate of each basin (two are one basin when their maps differ by less
+/// than 20 % in Frobenius norm), at most `n`, in ranking order.
+pub fn distinct(candidates: &[Candidate], n: usize) -> Vec<&Candidate> {
+    let mut out: Vec<&Candidate> = Vec::new();
+    for c in candidates {
+        if out.len() >= n {
+            break;
+        }
+        let same = out.iter().any(|o| {
+            let d = (&o.c12 - &c.c12).norm_l2();
+            d < 0.2 * o.c12.norm_l2().max(c.c12.norm_l2())
+        });
+        if !same {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// One refined initial map of [`select`].
+#[derive(Debug, Clone)]
+pub struct Refined {
+    /// Where the initial map came from (`signs +-+++` or the caller's label).
+    pub label: String,
+    pub c12: Mat<f64>,
+    pub p2p_21: Vec<usize>,
+    pub orientation: f64,
+}
+
+/// Refine every initial map by a full ZoomOut to `k_final` and rank the results by orientation
+/// agreement, best first (module docs, step 4). The initial maps may have any sizes up to
+/// `k_final`; both spectra need their meshes and `k_final` eigenpairs.
+pub fn select(
+    s1: &Spectrum,
+    s2: &Spectrum,
+    inits: Vec<(String, Mat<f64>)>,
+    k_final: usize,
+    on_refined: &mut dyn FnMut(usize, usize),
+) -> Result<Vec<Refined>> {
+    let (mesh1, mesh2) = match (&s1.mesh, &s2.mesh) {
+        (Some(a), Some(b)) => (a, b),
+        _ => return Err(FmError::input("selecting by orientation needs both meshes: use fm-eigs spectra of triangle meshes")),
+    };
+    if inits.is_empty() {
+        return Err(FmError::usage("no initial map to refine"));
+    }
+    let mut index = crate::fmap::refine::zoomout_index(s1, s2, k_final);
+    let n = inits.len();
+    let mut out = Vec::with_capacity(n);
+    for (i, (label, c0)) in inits.into_iter().enumerate() {
+        let mut r = crate::fmap::refine::zoomout_indexed(c0.as_ref(), s1, s2, k_final, 1, index.take(), &mut |_, _| {})?;
+        let p2p_21 = r.p2p(s1, s2, false)?;
+        let orientation = orientation_agreement(mesh1, mesh2, &p2p_21);
+        index = r.take_index();
+        out.push(Refined { label, c12: r.c12, p2p_21, orientation });
+        on_refined(i + 1, n);
+    }
+    // Stable: on a tie the earlier initial map wins.
+    out.sort_by(|a, b| b.orientation.total_cmp(&a.orientation));
+    Ok(out)
+}
+
+/// `+-+++`-style label of a sign pattern.
+pub fn signs_label(signs: &[i8]) -> String {
+    let s: String = signs.iter().map(|&x| if x > 0 { '+' } else { '-' }).collect();
+    format!("signs {s}")
 }
 
 #[cfg(test)]

@@ -4,8 +4,8 @@
 
 use clap::Parser;
 use fmcore::error::{FmError, Result};
-use fmcore::fmap::search::{sign_search, SearchOptions};
-use fmtools::{check_report_stdout, read_spectrum, CommonArgs, Outputs, Progress};
+use fmcore::fmap::search::{distinct, select, sign_search, signs_label, SearchOptions};
+use fmtools::{check_report_stdout, read_fmap_for, read_spectrum, CommonArgs, Outputs, Progress};
 
 const TOOL: &str = "fm-search";
 
@@ -16,12 +16,17 @@ const TOOL: &str = "fm-search";
     about = "Initial functional map without descriptors and without symmetric flips: search the signs of the first eigenfunctions",
     long_about = "For every sign pattern of eigenfunctions 1..M-1 (2^(M-1) candidates C0 = diag(1, ±1, ...)), \
 refine C0 by ZoomOut on farthest-point samples of both shapes up to size K, convert it to a point map and score \
-it by orientation agreement: the area-weighted fraction of the faces of shape 2 whose image triangle on shape 1 \
+it by orientation agreement: the fraction of the faces of shape 2 whose image triangle on shape 1 \
 is oriented like shape 1 (about 0.9 for a correct map of two consistently oriented meshes, near 0 for the \
-mirror image, in between for a partial flip). Writes the best candidate's C12 (K, K), ready for fm-zoomout.",
+mirror image, in between for a partial flip). Without --k-final, writes the best candidate's C12 (K, K), ready \
+for fm-zoomout. With --k-final KF, the best B distinct candidates (--basins) and any --init maps (e.g. a \
+descriptor solve from fm-solve) are each refined by ZoomOut to KF and the refined map with the highest \
+orientation agreement is written (KF x KF), with its point map (--p2p-out): only refined maps tell the \
+orientation-preserving front-back rotation of a body from the correct map.",
     after_help = "Examples:\n  \
 fm-search s1.npz s2.npz -o C12_30.npy\n  \
-fm-search s1.npz s2.npz | fm-zoomout s1.npz s2.npz - --k-final 100 -o C12.npy --p2p-out p2p_21.npy\n\n\
+fm-search s1.npz s2.npz | fm-zoomout s1.npz s2.npz - --k-final 100 -o C12.npy --p2p-out p2p_21.npy\n  \
+fm-search s1.npz s2.npz --init C12_50.npy --k-final 100 -o C12.npy --p2p-out p2p_21.npy\n\n\
 S1/S2 are fm-eigs spectra of triangle meshes (.npz with vertices and faces) with at least K eigenpairs; \
 both meshes must be consistently oriented (the same outward side). Not for point clouds. The report \
 (--report) lists every candidate: its signs, orientation agreement and sampled residual, best first."
@@ -40,9 +45,23 @@ struct Args {
     /// Farthest-point samples per shape.
     #[arg(long, default_value_t = 1000, value_name = "N")]
     samples: usize,
-    /// Output: C12 (K, K) .npy; default stdout.
+    /// Refine the best candidates (and the --init maps) by ZoomOut to this size and keep the
+    /// best refined map.
+    #[arg(long, value_name = "KF")]
+    k_final: Option<usize>,
+    /// Distinct candidates refined with --k-final.
+    #[arg(long, default_value_t = 1, value_name = "B")]
+    basins: usize,
+    /// Another initial map C12 (k2, k1) .npy to refine and score with the candidates (needs
+    /// --k-final); may be repeated.
+    #[arg(long, value_name = "C0")]
+    init: Vec<String>,
+    /// Output: C12 .npy ((K, K), or (KF, KF) with --k-final); default stdout.
     #[arg(short, long, value_name = "C12")]
     output: Option<String>,
+    /// Also write the point map p2p_21 of the output (n2,) int64 .npy (needs --k-final).
+    #[arg(long, value_name = "P21")]
+    p2p_out: Option<String>,
     /// Report (JSON): every candidate, best first.
     #[arg(long, value_name = "JSON")]
     report: Option<String>,
@@ -62,6 +81,12 @@ struct CandidateReport {
 }
 
 #[derive(serde::Serialize)]
+struct RefinedReport {
+    label: String,
+    orientation: f64,
+}
+
+#[derive(serde::Serialize)]
 struct Report {
     tool: &'static str,
     m: usize,
@@ -69,13 +94,23 @@ struct Report {
     samples: usize,
     seconds: f64,
     candidates: Vec<CandidateReport>,
+    /// With --k-final: the refined maps, best first (the first is the output).
+    refined: Vec<RefinedReport>,
 }
 
 fn body(a: &Args) -> Result<()> {
     check_report_stdout(a.output.as_deref(), a.report.as_deref())?;
     let mut outs = vec![a.output.as_deref()];
-    if a.report.is_some() {
-        outs.push(a.report.as_deref());
+    for o in [&a.report, &a.p2p_out] {
+        if o.is_some() {
+            outs.push(o.as_deref());
+        }
+    }
+    if a.k_final.is_none() && (!a.init.is_empty() || a.p2p_out.is_some()) {
+        return Err(FmError::usage("--init and --p2p-out need --k-final (the size the maps are refined to)"));
+    }
+    if a.basins == 0 && a.init.is_empty() {
+        return Err(FmError::usage("--basins 0 without --init leaves nothing to refine"));
     }
     fmtools::check_outputs(&outs)?;
     let t0 = std::time::Instant::now();
@@ -93,6 +128,27 @@ fn body(a: &Args) -> Result<()> {
     let prog = Progress::new(TOOL, a.common.quiet);
     let search = sign_search(&s1, &s2, &opts, &mut |i, n| prog.update(&format!("candidate {i}/{n}")))?;
     prog.done();
+    let mut refined = Vec::new();
+    if let Some(kf) = a.k_final {
+        if kf < a.k {
+            return Err(FmError::usage(format!("--k-final {kf} is smaller than the search size {}", a.k)));
+        }
+        for (s, name) in [(&s1, &a.s1), (&s2, &a.s2)] {
+            if s.k() < kf {
+                return Err(FmError::input(format!("{}: --k-final {kf} needs {kf} eigenpairs but only {} are stored", fmtools::display_name(name), s.k())));
+            }
+        }
+        let mut inits: Vec<(String, faer::Mat<f64>)> = distinct(&search.candidates, a.basins).into_iter().map(|c| (signs_label(&c.signs), c.c12.clone())).collect();
+        for p in &a.init {
+            let c = read_fmap_for(p, &s1, &s2)?;
+            if c.nrows().max(c.ncols()) > kf {
+                return Err(FmError::input(format!("{}: the map is {}x{}, larger than --k-final {kf}", fmtools::display_name(p), c.nrows(), c.ncols())));
+            }
+            inits.push((format!("init {}", fmtools::display_name(p)), c));
+        }
+        refined = select(&s1, &s2, inits, kf, &mut |i, n| prog.update(&format!("refining {i}/{n}")))?;
+        prog.done();
+    }
     let best = search.best();
     let report = Report {
         tool: TOOL,
@@ -101,11 +157,20 @@ fn body(a: &Args) -> Result<()> {
         samples: a.samples,
         seconds: t0.elapsed().as_secs_f64(),
         candidates: search.candidates.iter().map(|c| CandidateReport { signs: c.signs.clone(), orientation: c.orientation, residual: c.residual }).collect(),
+        refined: refined.iter().map(|r| RefinedReport { label: r.label.clone(), orientation: r.orientation }).collect(),
     };
     Outputs::with(|o| {
         if let Some(r) = a.report.as_deref() {
             o.add_json(Some(r), &report)?;
         }
-        o.add_matrix(a.output.as_deref(), best.c12.as_ref())
+        match refined.first() {
+            Some(r) => {
+                if let Some(p) = a.p2p_out.as_deref() {
+                    o.add_index_vec(Some(p), &r.p2p_21)?;
+                }
+                o.add_matrix(a.output.as_deref(), r.c12.as_ref())
+            }
+            None => o.add_matrix(a.output.as_deref(), best.c12.as_ref()),
+        }
     })
 }
