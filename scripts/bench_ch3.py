@@ -14,8 +14,9 @@ pymanopt row: min tr(P^T L1 P) + tr(Q^T L2 Q) + mu ||P^T A - Q^T B||^2 on St(60,
 FAUST_r pair's eigenvalues (over lambda_60) and A, B (unit columns) from 50 landmark kernels;
 fm-jointdiag on synthetic spectra whose eigenvectors are the identity (so that its A, B are exactly
 these), Riemannian CG, against pymanopt's ConjugateGradient (numpy backend, explicit gradient) in
-this process from the same start, both to gradient norm 1e-6; pymanopt timed in-process with
-BLAS pinned to one thread and unpinned (the faster quoted; imports outside the timing).
+this process from the same start, both to gradient norm 1e-6; pymanopt timed in-process (imports outside the timing) with
+numpy's default BLAS threads: the matrices are 60 x 20, below the size where BLAS threads run,
+so pinning BLAS to one thread does not change its time.
 """
 import argparse
 import json
