@@ -17,9 +17,8 @@
 //!    triangle on shape 1 (the three image vertices) has its normal on the same side as
 //!    shape 1's vertex normals there. A correct map of two consistently oriented meshes scores
 //!    near 1 (about 0.9 on FAUST_r: a few image triangles fold at the scale of one edge), the
-//!    mirror image near 0, a partial flip in between. (Weighting the faces by area was
-//!    measured worse: on 39 FAUST_r pairs it preferred the rotation basin below more often,
-//!    14.8 mean error against 11.3 for the plain count.) The intrinsic residual (the mean distance
+//!    mirror image near 0, a partial flip in between. (Weighting the faces by area measured
+//!    the same: 14.76 against 14.79 mean error on the 39 pairs below.) The intrinsic residual (the mean distance
 //!    between the sampled embeddings after the last step) breaks near-ties.
 //!
 //! 4. [`select`]: the best few distinct candidates (up to `basins`, from the top of the ranking:
@@ -28,10 +27,12 @@
 //!    through an ordinary full ZoomOut to `k_final` (course 7.2), and the refined map with the
 //!    highest orientation agreement wins. The sampled score sees mirror images; only the
 //!    refined maps tell the orientation-preserving front-back rotation of a human (front to back
-//!    and left to right, about 0.75-0.82) from the correct map (0.86-0.91). Measured on 37
+//!    and left to right, about 0.75-0.82) from the correct map (0.86-0.91). Measured on 39
 //!    FAUST_r pairs across subjects and poses: the descriptor pipeline alone 16.3 mean error
-//!    (x100), the search alone 28.3, the selection between them 11.3 (the better of the two,
-//!    known from the ground truth, 10.5).
+//!    (x100, 24 pairs above 10), the search alone 28.4, `select` with the descriptor solve as
+//!    an extra initial map 14.8 (17 above 10); the better of the two, known from the ground
+//!    truth, 10.9 (15 above 10). The rest is pairs where neither initial map reaches the
+//!    correct basin.
 //!
 //! Cost: `2^(m-1)` sampled ZoomOuts, O(s^2 k) each per step, one n2 x n1 nearest-neighbour
 //! search in `k_search` dimensions per candidate for its score, and one full ZoomOut per
