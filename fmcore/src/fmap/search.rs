@@ -32,7 +32,8 @@
 //!    (x100, 24 pairs above 10), the search alone 28.4, `select` with the descriptor solve as
 //!    an extra initial map 14.8 (17 above 10); the better of the two, known from the ground
 //!    truth, 10.9 (15 above 10). The rest is pairs where neither initial map reaches the
-//!    correct basin.
+//!    correct basin. Not for non-isometric pairs: on TOSCA gorilla vs man (35 pairs) the
+//!    selection raised the mean error from 35.0 to 40.3 (better on 6 pairs).
 //!
 //! Cost: `2^(m-1)` sampled ZoomOuts, O(s^2 k) each per step, one n2 x n1 nearest-neighbour
 //! search in `k_search` dimensions per candidate for its score, and one full ZoomOut per
