@@ -27,7 +27,7 @@
 //!    through an ordinary full ZoomOut to `k_final` (course 7.2), and the refined map with the
 //!    highest orientation agreement wins. The sampled score sees mirror images; only the
 //!    refined maps tell the orientation-preserving front-back rotation of a human (front to back
-//!    and left to right, about 0.75-0.82) from the correct map (0.86-0.91). Measured on 39
+//!    and left to right, 0.74-0.84 on 39 FAUST_r pairs) from the correct map (0.86-0.91). Measured on 39
 //!    FAUST_r pairs across subjects and poses: the descriptor pipeline alone 16.3 mean error
 //!    (x100, 24 pairs above 10), the search alone 28.4, `select` with the descriptor solve as
 //!    an extra initial map 14.8 (17 above 10); the better of the two, known from the ground
@@ -95,6 +95,9 @@ impl Search {
 }
 
 /// Euclidean farthest-point sampling of `n` of the points, from point 0 (deterministic).
+/// `collection::network::fps_euclidean` does the same from point 0's farthest point; it sits
+/// above this module, and moving one copy down (to `shape` or `geodesic`) changes the samples
+/// and so the measured maps of one of the two users: left for a measured change.
 pub fn farthest_points(vertices: &[[f64; 3]], n: usize) -> Vec<usize> {
     let n = n.min(vertices.len());
     if n == 0 {

@@ -29,7 +29,7 @@ from C = 0 and Pi the assignment of the columns' absolute spectral coefficients.
     after_help = "Examples:\n  \
 fm-descriptors s1.npz --kind hks -n 1 --landmarks l1.txt --landmarks-only -o f1.npy\n  \
 fm-psc s1.npz s2.npz --f1 f1.npy --f2 f2_shuffled.npy -k 30 -o C12.npy --perm-out perm.npy --p2p-out p2p_21.npy\n  \
-fm-psc s1.npz s2.npz --f1 f1.npy --f2 f2_noisy.npy -k 30 --mu-outlier 0.5 -o C12.npy --perm-out perm.npy --report r.json\n\n\
+fm-psc s1.npz s2.npz --f1 f1.npy --f2 f2_noisy.npy -k 30 --mu-outlier 0.2 -o C12.npy --perm-out perm.npy --report r.json\n\n\
 Outputs: C12 (k x k) float64 .npy; PERM (q,) int64, PERM[i] = the column of F2 matched to column i of F1, -1 when flagged \
 an outlier (unmatched, or o_i != 0); p2p_21 (n2,) int64 (nearest neighbours of the spectral embeddings); the report (objective per \
 outer iteration, FISTA iterations, changed assignments, outlier column norms ||o_i||). All or none are written. \
