@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network bench-ch3 clean
+.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network bench-ch3 bench-accuracy clean
 
 all: build
 
@@ -34,6 +34,12 @@ test-python:
 FUZZ_SECONDS ?= 60
 fuzz:
 	FUZZ_SECONDS=$(FUZZ_SECONDS) $(CARGO) test --release --test fuzz_parsers -- --ignored --nocapture fuzz
+
+# Accuracy against ground truth (issue 25): DATASET=faust_r|tosca_noniso|tosca_iso|faust_6890,
+# EVERY=N keeps every N-th pair, JOBS=J pairs side by side.
+DATASET ?= faust_r
+bench-accuracy: build venv
+	DATASET=$(DATASET) $(PY) scripts/bench_accuracy.py
 
 bench-eigs: build venv
 	$(PY) scripts/bench_eigs.py

@@ -85,6 +85,7 @@ fn invocations() -> Vec<(&'static str, Vec<&'static str>)> {
         ("fm-solve", vec!["{S.npz}", "{S.npz}", "--descr1", "{D.npy}", "--descr2", "{D.npy}", "-k", "10", "-o", "@out.npy"]),
         ("fm-zoomout", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--k-final", "14", "-o", "@out.npy", "--p2p-out", "@p.npy"]),
         ("fm-search", vec!["{S.npz}", "{S.npz}", "-m", "3", "-k", "8", "--samples", "50", "--k-final", "14", "--init", "{C.npy}", "-o", "@out.npy", "--p2p-out", "@p.npy"]),
+        ("fm-match", vec!["{m.off}", "{m.off}", "-k", "12", "-o", "@out.npy", "--fmap-out", "@c.npy"]),
         ("fm-icp", vec!["{S.npz}", "{S.npz}", "{C.npy}", "--iters", "2", "-o", "@out.npy"]),
         ("fm-p2p", vec!["{S.npz}", "{S.npz}", "{C.npy}", "-o", "@out.npy"]),
         ("fm-p2p", vec!["--to-fmap", "{S.npz}", "{S.npz}", "{P.npy}", "--k1", "10", "--k2", "10", "-o", "@out.npy"]),

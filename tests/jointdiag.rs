@@ -148,7 +148,7 @@ fn read_vts(path: &Path) -> Vec<usize> {
 #[test]
 fn coupled_bases_on_gorilla_man_pairs_against_fm_solve() {
     // The first three pairs of the dataset's list; 10 landmarks = every 90th ground-truth point;
-    // WKS landmark kernels (5 energies) as the functions of both methods; k = 20, k' = 60.
+    // WKS landmark kernels (5 energies) as the functions of both methods; k = 20, k' = 100.
     let root = shared_data("tosca_r_5k_nonisometric");
     let pairs: Vec<(String, String)> = std::fs::read_to_string(root.join("pairs_shared.txt"))
         .unwrap()
@@ -170,12 +170,12 @@ fn coupled_bases_on_gorilla_man_pairs_against_fm_solve() {
         write_ints(&d.path().join("la.txt"), &la);
         write_ints(&d.path().join("lb.txt"), &lb);
         for (m, s, l, f) in [(&ma, "sa.npz", "la.txt", "fa.npy"), (&mb, "sb.npz", "lb.txt", "fb.npy")] {
-            ok("fm-eigs", &[m.to_str().unwrap(), "-q", "-k", "60", "-o", &d.p(s)]);
+            ok("fm-eigs", &[m.to_str().unwrap(), "-q", "-k", "100", "-o", &d.p(s)]);
             ok("fm-descriptors", &[&d.p(s), "-q", "--kind", "wks", "-n", "5", "--landmarks", &d.p(l), "--landmarks-only", "-o", &d.p(f)]);
         }
         ok(
             "fm-jointdiag",
-            &[&d.p("sa.npz"), &d.p("sb.npz"), "--f1", &d.p("fa.npy"), "--f2", &d.p("fb.npy"), "-k", "20", "--k-prime", "60", "--max-iter", "3000", "-o", &d.p("b.npz"), "--p2p-out", &d.p("pj.npy"), "--report", &d.p("rj.json"), "-q"],
+            &[&d.p("sa.npz"), &d.p("sb.npz"), "--f1", &d.p("fa.npy"), "--f2", &d.p("fb.npy"), "-k", "20", "--k-prime", "100", "--max-iter", "3000", "-o", &d.p("b.npz"), "--p2p-out", &d.p("pj.npy"), "--report", &d.p("rj.json"), "-q"],
         );
         ok("fm-solve", &[&d.p("sa.npz"), &d.p("sb.npz"), "--descr1", &d.p("fa.npy"), "--descr2", &d.p("fb.npy"), "-k", "20", "-q", "-o", &d.p("C.npy")]);
         ok("fm-p2p", &[&d.p("sa.npz"), &d.p("sb.npz"), &d.p("C.npy"), "-q", "-o", &d.p("ps.npy")]);
@@ -192,8 +192,8 @@ fn coupled_bases_on_gorilla_man_pairs_against_fm_solve() {
         let (sa, sb) = (spectrum(&d.path().join("sa.npz")), spectrum(&d.path().join("sb.npz")));
         let bases = std::fs::read(d.path().join("b.npz")).unwrap();
         let (p, q) = read_pq(&bases);
-        let phi_a = sa.evecs.as_ref().subcols(0, 60) * &p;
-        let phi_b = sb.evecs.as_ref().subcols(0, 60) * &q;
+        let phi_a = sa.evecs.as_ref().subcols(0, 100) * &p;
+        let phi_b = sb.evecs.as_ref().subcols(0, 100) * &q;
         let c_coupled = gt_fmap(phi_a.as_ref(), phi_b.as_ref(), &va, &vb);
         let c_lb = gt_fmap(sa.evecs.as_ref().subcols(0, 20), sb.evecs.as_ref().subcols(0, 20), &va, &vb);
         let (oc, ol) = (offdiag_share(c_coupled.as_ref()), offdiag_share(c_lb.as_ref()));
@@ -205,10 +205,11 @@ fn coupled_bases_on_gorilla_man_pairs_against_fm_solve() {
     let np = pairs.len() as f64;
     eprintln!("mean over {} pairs: fm-jointdiag {:.4} fm-solve {:.4}; GT map more diagonal in the coupled bases on {more_diagonal}", pairs.len(), sum_jd / np, sum_fs / np);
     assert_eq!(more_diagonal, pairs.len(), "the ground-truth map should be more diagonal in the coupled bases");
-    // The course's second claim (the coupled NN error below fm-solve's with the same landmarks)
-    // does NOT hold on these pairs (measured: 0.134 against 0.126 mean): what is asserted is only
-    // that the coupled map stays within 10% of fm-solve's, a regression guard, not the claim.
-    assert!(sum_jd < 1.1 * sum_fs, "mean error: fm-jointdiag {} vs fm-solve {}", sum_jd / np, sum_fs / np);
+    // The course's second claim: the coupled map's error below fm-solve's with the same
+    // landmarks. Measured (x100): k' = 100: 12.05 / 12.02 / 12.57 against 13.48 / 12.12 / 13.23
+    // (and below on 7 of the next 9 pairs, mean 12.72 against 14.47); at k' = 60 it did not
+    // hold (13.84 against 13.48 on the first pair).
+    assert!(sum_jd < sum_fs, "mean error: fm-jointdiag {} vs fm-solve {}", sum_jd / np, sum_fs / np);
 }
 
 fn read_pq(bytes: &[u8]) -> (Mat<f64>, Mat<f64>) {

@@ -7,6 +7,7 @@
 //! | folder | concept | course |
 //! |---|---|---|
 //! | [`collection`] | collections of shapes through their maps: shape differences (area, conformal), PCA embedding; map networks (consistent latent basis, Consistent ZoomOut) | 5.1, 5.2 |
+//! | [`pipeline`] | the recommended pipeline of one pair, stage by stage (fm-match) | 2, 7 |
 //! | [`render`] | pictures: a software rasteriser (orthographic camera, z-buffer, Lambert shading, splats), colour maps, the correspondence figure | 2.6 |
 //! | [`partial`] | partial functional maps: rank and slanted mask, C-step and v-step, partial ZoomOut | 4.1 |
 //! | [`fmap`] | functional maps: [`FMap`], [`PointMap`], conversion, transfer, algebra, energy terms, the solve, permuted sparse coding (`fmap::solve::psc`), refinement | 2, 3.3, 7 |
@@ -42,6 +43,7 @@ pub mod matching;
 pub mod numerics;
 pub mod operators;
 pub mod partial;
+pub mod pipeline;
 pub mod render;
 pub mod shape;
 pub mod spectral;

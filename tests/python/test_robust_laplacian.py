@@ -14,19 +14,19 @@ robust_laplacian = pytest.importorskip("robust_laplacian")
 TOL = 1e-10
 
 
-def ours(tmp, v, f, *extra):
+def ours(tmp, v, f, *extra, kind="robust"):
     mesh = tmp / "m.off"
     write_off(mesh, v, f)
     out = tmp / "L.npz"
-    run([tool("fm-laplace"), str(mesh), "--laplacian", "robust", *extra, "-o", str(out), "-q"])
+    run([tool("fm-laplace"), str(mesh), "--laplacian", kind, *extra, "-o", str(out), "-q"])
     z = np.load(out)
     W = sp.csc_matrix((z["W_data"], z["W_indices"], z["W_indptr"]), shape=tuple(z["W_shape"]))
     return W, z["M"]
 
 
-def compare(tmp, v, f, mollify=None):
+def compare(tmp, v, f, mollify=None, kind="robust"):
     extra = [] if mollify is None else ["--mollify", repr(mollify)]
-    W, M = ours(tmp, v, f, *extra)
+    W, M = ours(tmp, v, f, *extra, kind=kind)
     if mollify is None:
         L_ref, M_ref = robust_laplacian.mesh_laplacian(v, f)
     else:
@@ -79,8 +79,7 @@ def test_nonmanifold_fins(tmp):
     assert dl < TOL and dm < TOL, (dl, dm)
 
 
-def test_needles(tmp):
-    v, f = faust()
+def with_needles(v, f):
     v2 = v.copy()
     rng = np.random.default_rng(2)
     moved = set()
@@ -91,7 +90,20 @@ def test_needles(tmp):
         t = rng.uniform(0.2, 0.8)
         v2[c] = (1 - t) * v[a] + t * v[b]  # c onto the edge a-b: needles and flat triangles
         moved.add(c)
-    dl, dm = compare(tmp, v2, f)
+    return v2
+
+
+def test_needles(tmp):
+    v, f = faust()
+    dl, dm = compare(tmp, with_needles(v, f), f)
+    assert dl < TOL and dm < TOL, (dl, dm)
+
+
+def test_intrinsic_delaunay_on_a_closed_mesh(tmp):
+    """--laplacian intrinsic-delaunay (no tufted cover) on a closed manifold mesh is the tufted
+    Laplacian (the cover is two copies of the mesh): the package's, on FAUST with needles."""
+    v, f = faust()
+    dl, dm = compare(tmp, with_needles(v, f), f, kind="intrinsic-delaunay")
     assert dl < TOL and dm < TOL, (dl, dm)
 
 

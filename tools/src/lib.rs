@@ -560,55 +560,66 @@ pub fn clean_laplacian(tool: &str, quiet: bool, name: &str, mesh: &Mesh, kind: M
 
 /// Parse `--laplacian cotan|robust` and `--mollify` into the robust mollification factor
 /// (`None` = the cotangent Laplacian). The robust Laplacian has the lumped barycentric mass only.
-pub fn robust_choice(laplacian: &str, mollify: Option<f64>, mass: MassKind) -> Result<Option<f64>> {
-    match laplacian {
+pub fn robust_choice(laplacian: &str, mollify: Option<f64>, mass: MassKind) -> Result<Option<Intrinsic>> {
+    let tufted = match laplacian {
         "cotan" => {
             if mollify.is_some() {
-                return Err(FmError::usage("--mollify applies to --laplacian robust only"));
+                return Err(FmError::usage("--mollify applies to --laplacian robust and intrinsic-delaunay only"));
             }
-            Ok(None)
+            return Ok(None);
         }
-        "robust" => {
-            if mass != MassKind::Barycentric {
-                return Err(FmError::usage("--laplacian robust has the lumped (barycentric) mass only"));
-            }
-            let m = mollify.unwrap_or(fmcore::operators::robust_laplacian::DEFAULT_MOLLIFY);
-            if !(m >= 0.0 && m.is_finite()) {
-                return Err(FmError::usage(format!("--mollify {m} must be a finite number >= 0")));
-            }
-            Ok(Some(m))
-        }
-        _ => Err(FmError::usage(format!("unknown --laplacian '{laplacian}' (expected cotan or robust)"))),
+        "robust" => true,
+        "intrinsic-delaunay" => false,
+        _ => return Err(FmError::usage(format!("unknown --laplacian '{laplacian}' (expected cotan, robust or intrinsic-delaunay)"))),
+    };
+    if mass != MassKind::Barycentric {
+        return Err(FmError::usage(format!("--laplacian {laplacian} has the lumped (barycentric) mass only")));
     }
+    let m = mollify.unwrap_or(fmcore::operators::robust_laplacian::DEFAULT_MOLLIFY);
+    if !(m >= 0.0 && m.is_finite()) {
+        return Err(FmError::usage(format!("--mollify {m} must be a finite number >= 0")));
+    }
+    Ok(Some(Intrinsic { tufted, mollify: m }))
 }
 
-/// [`clean_laplacian`], or the robust Laplacian (Sharp and Crane 2020) when `robust` holds a
-/// mollification factor: same clean-up, then the tufted intrinsic Delaunay Laplacian.
+/// An intrinsic Delaunay Laplacian (fmcore::operators::robust_laplacian): with the tufted cover
+/// (`--laplacian robust`, any mesh) or on the mesh itself (`intrinsic-delaunay`, oriented
+/// manifold meshes), and its relative mollification.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsic {
+    pub tufted: bool,
+    pub mollify: f64,
+}
+
+/// [`clean_laplacian`], or an intrinsic Delaunay Laplacian (Sharp and Crane 2020) when
+/// `intrinsic` is given: same clean-up, then the flips.
 pub fn clean_laplacian_with(
     tool: &str,
     quiet: bool,
     name: &str,
     mesh: &Mesh,
     kind: MassKind,
-    robust: Option<f64>,
+    intrinsic: Option<Intrinsic>,
 ) -> Result<(Laplacian, Mesh)> {
-    let Some(mollify) = robust else {
+    let Some(Intrinsic { tufted, mollify }) = intrinsic else {
         return clean_laplacian(tool, quiet, name, mesh, kind);
     };
     let (mesh, warnings) = fmcore::shape::check::clean_mesh(mesh);
-    // The cotan assembly's notes on zero-area faces do not apply: the robust Laplacian keeps
+    // The cotan assembly's notes on zero-area faces do not apply: the intrinsic Laplacians keep
     // them (the mollification gives them area, the flips remove them).
     for w in warnings.iter().filter(|w| !w.contains("zero-area")) {
         warn(tool, quiet, &format!("{name}: {w}"));
     }
-    let (lap, info) =
-        fmcore::operators::robust_laplacian::robust_laplacian(&mesh, mollify).map_err(|e| e.context(name))?;
+    use fmcore::operators::robust_laplacian::{intrinsic_delaunay_laplacian, robust_laplacian};
+    let (lap, info) = if tufted { robust_laplacian(&mesh, mollify) } else { intrinsic_delaunay_laplacian(&mesh, mollify) }
+        .map_err(|e| e.context(name))?;
     if info.nonmanifold_edges > 0 || info.mollify_epsilon > 0.0 {
         warn(
             tool,
             quiet,
             &format!(
-                "{name}: robust Laplacian: {} non-manifold edge(s), {} boundary edge(s), edges lengthened by {:.3e} (mollification), {} intrinsic flip(s)",
+                "{name}: {} Laplacian: {} non-manifold edge(s), {} boundary edge(s), edges lengthened by {:.3e} (mollification), {} intrinsic flip(s)",
+                if tufted { "robust" } else { "intrinsic Delaunay" },
                 info.nonmanifold_edges, info.boundary_edges, info.mollify_epsilon, info.flips
             ),
         );
@@ -652,9 +663,14 @@ pub fn shape_laplacian(
                 "{name} is a point cloud: it has no cotan Laplacian (use --laplacian robust, the default for point clouds)"
             )))
         }
-        Some(other) => return Err(FmError::usage(format!("unknown --laplacian '{other}' (expected cotan or robust)"))),
+        Some("intrinsic-delaunay") => {
+            return Err(FmError::usage(format!(
+                "{name} is a point cloud: --laplacian intrinsic-delaunay needs a mesh (point clouds have the robust Laplacian)"
+            )))
+        }
+        Some(other) => return Err(FmError::usage(format!("unknown --laplacian '{other}' (expected cotan, robust or intrinsic-delaunay)"))),
     }
-    let mollify = robust_choice("robust", mollify, kind)?.expect("robust");
+    let mollify = robust_choice("robust", mollify, kind)?.expect("robust").mollify;
     let k = neighbors.unwrap_or(fmcore::operators::point_cloud_laplacian::DEFAULT_NEIGHBORS);
     let (lap, info) = fmcore::operators::point_cloud_laplacian::point_cloud_laplacian(&shape.vertices, k, mollify)
         .map_err(|e| if e.kind == fmcore::error::ErrorKind::Usage { e } else { e.context(name) })?;

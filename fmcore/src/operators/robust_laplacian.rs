@@ -39,6 +39,9 @@ pub const DEFAULT_MOLLIFY: f64 = 1e-5;
 /// Flip an edge while its cotan weight is below `-DELAUNAY_EPS` (geometry-central's 1e-6).
 pub const DELAUNAY_EPS: f64 = 1e-6;
 
+/// `twin` of a boundary halfedge of a single sheet ([`intrinsic_delaunay_laplacian`]).
+const NO_TWIN: usize = usize::MAX;
+
 /// What the construction found and did.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct RobustInfo {
@@ -142,6 +145,9 @@ impl Cover {
     fn flip_if_not_delaunay(&mut self, e: usize) -> bool {
         let ha1 = self.ehe[e];
         let hb1 = self.twin[ha1];
+        if hb1 == NO_TWIN {
+            return false; // a boundary edge of a single sheet (intrinsic_delaunay_laplacian)
+        }
         let w = self.half_cot(ha1) + self.half_cot(hb1);
         if !(w < -DELAUNAY_EPS) {
             return false;
@@ -336,10 +342,28 @@ fn tufted_cover(mesh: &Mesh, mollify: f64, info: &mut RobustInfo) -> Cover {
 
 /// Stiffness (n x n CSC, positive semi-definite) and lumped mass of the robust Laplacian.
 pub fn robust_stiffness_mass(mesh: &Mesh, mollify: f64) -> (SparseColMat<usize, f64>, Vec<f64>, RobustInfo) {
-    let n = mesh.n_vertices();
     let mut info = RobustInfo::default();
     let mut cover = tufted_cover(mesh, mollify, &mut info);
     info.flips = cover.flip_to_delaunay();
+    // The cover holds every face twice: half its Laplacian and mass.
+    let (stiffness, mass) = assemble(&cover, mesh, 0.5);
+    info.unused_vertices = unused_vertices(mesh);
+    (stiffness, mass, info)
+}
+
+fn unused_vertices(mesh: &Mesh) -> usize {
+    let mut used = vec![false; mesh.n_vertices()];
+    for f in &mesh.faces {
+        for &v in f {
+            used[v] = true;
+        }
+    }
+    used.iter().filter(|&&u| !u).count()
+}
+
+/// `scale` times the cotan stiffness and lumped mass of the (flipped) triangulation.
+fn assemble(cover: &Cover, mesh: &Mesh, scale: f64) -> (SparseColMat<usize, f64>, Vec<f64>) {
+    let n = mesh.n_vertices();
     let nh = cover.tail.len();
     let mut seen = vec![false; nh];
     let mut t = Vec::with_capacity(nh * 4);
@@ -355,24 +379,105 @@ pub fn robust_stiffness_mass(mesh: &Mesh, mollify: f64) -> (SparseColMat<usize, 
         seen[h2] = true;
         let area = heron(cover.len[cover.edge[h0]], cover.len[cover.edge[h1]], cover.len[cover.edge[h2]]);
         for h in [h0, h1, h2] {
-            let w = 0.5 * cover.half_cot(h);
+            let w = scale * cover.half_cot(h);
             let (i, j) = (cover.tail[h], cover.tail[cover.next[h]]);
             t.push(Triplet::new(i, i, w));
             t.push(Triplet::new(j, j, w));
             t.push(Triplet::new(i, j, -w));
             t.push(Triplet::new(j, i, -w));
-            mass[i] += 0.5 * area / 3.0;
+            mass[i] += scale * area / 3.0;
         }
     }
-    let mut used = vec![false; n];
-    for f in &mesh.faces {
-        for &v in f {
-            used[v] = true;
-        }
-    }
-    info.unused_vertices = used.iter().filter(|&&u| !u).count();
     let stiffness = SparseColMat::try_new_from_triplets(n, n, &t).expect("valid triplets");
-    (stiffness, mass, info)
+    (stiffness, mass)
+}
+
+/// The single sheet of an oriented edge-manifold mesh as a halfedge structure (boundary
+/// halfedges have no twin), with the mollified lengths; None names the first edge that is
+/// non-manifold (three or more faces) or inconsistently oriented (two faces running it the
+/// same way).
+fn single_sheet(mesh: &Mesh, mollify: f64, info: &mut RobustInfo) -> std::result::Result<Cover, (usize, usize)> {
+    let m = mesh.n_faces();
+    let p = &mesh.vertices;
+    let mut key_to_edge: FxHashMap<(usize, usize), usize> = FxHashMap::default();
+    key_to_edge.reserve(m * 2);
+    let mut edge = vec![0usize; 3 * m];
+    let mut ehe: Vec<usize> = Vec::with_capacity(m * 3 / 2 + 3);
+    let mut twin = vec![NO_TWIN; 3 * m];
+    let mut tail = vec![0usize; 3 * m];
+    let mut next = vec![0usize; 3 * m];
+    let mut len = Vec::with_capacity(m * 3 / 2 + 3);
+    let mut faces_of_edge: Vec<u8> = Vec::with_capacity(m * 3 / 2 + 3);
+    for (fi, f) in mesh.faces.iter().enumerate() {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            let h = 3 * fi + k;
+            tail[h] = a;
+            next[h] = 3 * fi + (k + 1) % 3;
+            let key = (a.min(b), a.max(b));
+            match key_to_edge.get(&key) {
+                None => {
+                    key_to_edge.insert(key, ehe.len());
+                    edge[h] = ehe.len();
+                    ehe.push(h);
+                    len.push(norm(sub(p[b], p[a])));
+                    faces_of_edge.push(1);
+                }
+                Some(&e) => {
+                    let h0 = ehe[e];
+                    if faces_of_edge[e] >= 2 || tail[h0] == a {
+                        return Err(key);
+                    }
+                    faces_of_edge[e] = 2;
+                    twin[h] = h0;
+                    twin[h0] = h;
+                    edge[h] = e;
+                }
+            }
+        }
+    }
+    info.edges = ehe.len();
+    info.boundary_edges = faces_of_edge.iter().filter(|&&c| c == 1).count();
+    if mollify > 0.0 {
+        let mean = len.iter().sum::<f64>() / len.len() as f64;
+        let delta = mollify * mean;
+        let mut eps: f64 = 0.0;
+        for fi in 0..m {
+            for k in 0..3 {
+                let (la, lb, lc) = (len[edge[3 * fi + k]], len[edge[3 * fi + (k + 1) % 3]], len[edge[3 * fi + (k + 2) % 3]]);
+                eps = eps.max(lc - la - lb + delta);
+            }
+        }
+        for l in len.iter_mut() {
+            *l += eps;
+        }
+        info.mollify_epsilon = eps;
+    }
+    Ok(Cover { tail, next, twin, edge, ehe, len })
+}
+
+/// The intrinsic Delaunay Laplacian of an oriented edge-manifold mesh (Bobenko and Springborn
+/// 2007; Sharp and Crane 2020 without the tufted cover): the same mollification and flips as
+/// [`robust_laplacian`] on the mesh itself, boundary edges never flipped. On a closed manifold
+/// mesh it equals the robust Laplacian (the cover is two copies of the mesh); with a boundary
+/// the robust one also flips across the boundary (the cover glues a boundary face's two sides),
+/// this one keeps the boundary as it is. Non-manifold or inconsistently oriented edges are an
+/// error (use [`robust_laplacian`]).
+pub fn intrinsic_delaunay_laplacian(mesh: &Mesh, mollify: f64) -> Result<(Laplacian, RobustInfo)> {
+    mesh.validate()?;
+    if !(mollify >= 0.0 && mollify.is_finite()) {
+        return Err(FmError::usage(format!("--mollify {mollify} must be a finite number >= 0")));
+    }
+    let mut info = RobustInfo::default();
+    let mut sheet = single_sheet(mesh, mollify, &mut info).map_err(|(a, b)| {
+        FmError::input(format!(
+            "edge {a}-{b} is non-manifold or its faces are oriented inconsistently: the intrinsic Delaunay Laplacian needs an oriented manifold mesh (use --laplacian robust)"
+        ))
+    })?;
+    info.flips = sheet.flip_to_delaunay();
+    let (stiffness, mass) = assemble(&sheet, mesh, 1.0);
+    info.unused_vertices = unused_vertices(mesh);
+    finish(mesh, stiffness, mass, info)
 }
 
 /// The robust Laplacian of a validated mesh, in the types of [`super::laplacian::laplacian`]
@@ -383,9 +488,14 @@ pub fn robust_laplacian(mesh: &Mesh, mollify: f64) -> Result<(Laplacian, RobustI
         return Err(FmError::usage(format!("--mollify {mollify} must be a finite number >= 0")));
     }
     let (stiffness, mass, rinfo) = robust_stiffness_mass(mesh, mollify);
+    finish(mesh, stiffness, mass, rinfo)
+}
+
+/// Checks shared by both intrinsic Laplacians, and the [`Laplacian`] they return.
+fn finish(mesh: &Mesh, stiffness: SparseColMat<usize, f64>, mass: Vec<f64>, rinfo: RobustInfo) -> Result<(Laplacian, RobustInfo)> {
     if mass.iter().any(|m| !m.is_finite()) || stiffness.val().iter().any(|v| !v.is_finite()) {
         return Err(FmError::input(
-            "the robust Laplacian has non-finite entries (degenerate faces without mollification: use --mollify > 0)",
+            "the intrinsic Laplacian has non-finite entries (degenerate faces without mollification: use --mollify > 0)",
         ));
     }
     let info = LaplacianInfo { degenerate_faces: 0, zero_mass_vertices: mass.iter().filter(|&&m| m <= 0.0).count() };
@@ -538,5 +648,78 @@ mod tests {
         for row in &d {
             assert!(row.iter().sum::<f64>().abs() < 1e-12);
         }
+    }
+
+    #[test]
+    fn intrinsic_delaunay_equals_robust_on_a_closed_mesh_and_keeps_the_boundary() {
+        // Closed: a sphere with non-Delaunay triangles (vertices pulled along a direction).
+        let mut mesh = icosphere(3);
+        for (i, v) in mesh.vertices.iter_mut().enumerate() {
+            let s = 1.0 + 0.25 * ((i * 7) % 5) as f64 / 5.0;
+            v[0] *= s;
+        }
+        let (lr, mr, ir) = robust_stiffness_mass(&mesh, DEFAULT_MOLLIFY);
+        let (li, ii) = intrinsic_delaunay_laplacian(&mesh, DEFAULT_MOLLIFY).unwrap();
+        assert!(ir.flips > 0 && ii.flips > 0, "the test mesh should need flips: {ir:?} {ii:?}");
+        // Two sheets flip like one: the cover makes twice the flips.
+        assert_eq!(ir.flips, 2 * ii.flips);
+        let scale = dense(&lr).iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+        assert!(max_abs_diff(&lr, &li.stiffness) < 1e-12 * scale, "{}", max_abs_diff(&lr, &li.stiffness));
+        for (a, b) in mr.iter().zip(li.mass.lumped()) {
+            assert!((a - b).abs() < 1e-13 * a.abs());
+        }
+        // With a boundary (a bumpy grid): interior edges Delaunay, area kept, boundary edges
+        // never flipped, and the result differs from the tufted one (which flips across it).
+        let mut grid = crate::shape::primitives::grid(8, 8);
+        for (i, v) in grid.vertices.iter_mut().enumerate() {
+            v[0] += 0.03 * ((i * 7) % 5) as f64;
+            v[2] = 0.05 * ((i * 3) % 4) as f64;
+        }
+        let area: f64 = Geometry::new(&grid).face_areas().iter().sum();
+        let (l, info) = intrinsic_delaunay_laplacian(&grid, 0.0).unwrap();
+        assert!(info.flips > 0 && info.boundary_edges == 32, "{info:?}");
+        let m = l.mass.lumped();
+        assert!((m.iter().sum::<f64>() - area).abs() < 1e-12 * area);
+        let d = dense(&l.stiffness);
+        let mut boundary = std::collections::HashSet::new();
+        let mut count = std::collections::HashMap::new();
+        for f in &grid.faces {
+            for k in 0..3 {
+                let (a, b) = (f[k].min(f[(k + 1) % 3]), f[k].max(f[(k + 1) % 3]));
+                *count.entry((a, b)).or_insert(0) += 1;
+            }
+        }
+        for (&e, &c) in &count {
+            if c == 1 {
+                boundary.insert(e);
+            }
+        }
+        for i in 0..d.len() {
+            assert!(d[i].iter().sum::<f64>().abs() < 1e-10);
+            for j in 0..i {
+                assert!((d[i][j] - d[j][i]).abs() < 1e-12);
+                if d[i][j] > 1e-6 && !boundary.contains(&(j, i)) {
+                    panic!("interior edge {j}-{i} has a negative weight {}", d[i][j]);
+                }
+            }
+        }
+        for &(a, b) in &boundary {
+            assert!(d[a][b] != 0.0, "boundary edge {a}-{b} was flipped away");
+        }
+        let (lt, _, _) = robust_stiffness_mass(&grid, 0.0);
+        assert!(max_abs_diff(&lt, &l.stiffness) > 1e-6);
+    }
+
+    #[test]
+    fn intrinsic_delaunay_refuses_nonmanifold_and_misoriented_meshes() {
+        let fin = Mesh::new(
+            vec![[0., 0., 0.], [1., 0., 0.], [0.5, 1., 0.], [0.5, -0.7, 0.6], [0.4, -0.5, -0.9]],
+            vec![[0, 1, 2], [1, 0, 3], [0, 1, 4]],
+        );
+        let e = intrinsic_delaunay_laplacian(&fin, DEFAULT_MOLLIFY).unwrap_err().to_string();
+        assert!(e.contains("edge 0-1") && e.contains("--laplacian robust"), "{e}");
+        let flipped = Mesh::new(vec![[0., 0., 0.], [1., 0., 0.], [0.5, 1., 0.], [0.5, -1., 0.]], vec![[0, 1, 2], [0, 1, 3]]);
+        let e = intrinsic_delaunay_laplacian(&flipped, DEFAULT_MOLLIFY).unwrap_err().to_string();
+        assert!(e.contains("oriented"), "{e}");
     }
 }

@@ -30,6 +30,9 @@ Nonmanifold Triangle Meshes\"; the robust_laplacian package's mesh_laplacian): e
 boundaries allowed), intrinsic Delaunay edge flips, then half the cotan Laplacian and half the lumped mass \
 of that cover. Same sign as the cotan W (positive semi-definite), non-negative edge weights; equals the \
 cotan W on a mesh that is already intrinsically Delaunay. Lumped barycentric mass only.\n\n\
+--laplacian intrinsic-delaunay: the same mollification and flips on the mesh itself, without the cover \
+(Bobenko and Springborn 2007): for oriented manifold meshes (a non-manifold or inconsistently oriented edge \
+is an error); boundary edges are never flipped. Equals --laplacian robust on a closed manifold mesh.\n\n\
 Point clouds (.xyz/.txt/.pts/.csv: x y z per line; .npy (n, 3); PLY without faces) get the point cloud \
 Laplacian of the same paper (robust_laplacian's point_cloud_laplacian): for every point its --neighbors \
 nearest points, projected on the PCA tangent plane, a local 2-D Delaunay triangulation, the triangles at the \
@@ -40,6 +43,7 @@ centre point; the union of all of them (with repetitions) gets the tufted Laplac
 fm-laplace tr_reg_000.off -o L.npz\n  \
 fm-laplace shape.ply --mass voronoi -o L.npz\n  \
 fm-laplace scan.ply --laplacian robust -o L.npz\n  \
+fm-laplace scan.off --laplacian intrinsic-delaunay -o L.npz\n  \
 fm-laplace cloud.xyz -o L.npz            (point cloud: robust, 30 neighbours)\n  \
 fm-laplace cloud.npy --neighbors 20 | fm-eigs - -k 50 -o spectrum.npz\n  \
 fm-laplace tr_reg_000.off | fm-eigs - -k 50 -o spectrum.npz\n  \
@@ -61,14 +65,15 @@ struct Args {
     mass: String,
     /// Laplacian: cotan (the cotangent Laplacian, the default for a mesh) or robust (the tufted
     /// intrinsic Delaunay Laplacian of Sharp and Crane 2020, for non-manifold meshes and bad
-    /// triangles; the only one, and the default, for a point cloud).
+    /// triangles; the only one, and the default, for a point cloud) or intrinsic-delaunay (the
+    /// same flips without the cover: oriented manifold meshes, boundary kept).
     #[arg(long, value_name = "KIND")]
     laplacian: Option<String>,
     /// Point clouds: neighbours per local triangulation (robust_laplacian's n_neighbors).
     /// Default 30.
     #[arg(long, value_name = "K")]
     neighbors: Option<usize>,
-    /// Relative mollification of --laplacian robust: every edge is lengthened by at most what
+    /// Relative mollification of --laplacian robust and intrinsic-delaunay: every edge is lengthened by at most what
     /// makes each triangle satisfy the triangle inequality by EPS x mean edge length.
     /// Default 1e-5 (robust_laplacian's); 0 = none.
     #[arg(long, value_name = "EPS")]
@@ -100,8 +105,8 @@ fn body(args: &Args) -> Result<()> {
             return Err(FmError::usage("--neighbors applies to point clouds only (this input is a mesh)"));
         }
         // The report always says what the robust Laplacian does with this mesh.
-        let mollify = robust_choice("robust", args.mollify, MassKind::Barycentric)?.expect("robust");
-        if lap_kind.is_some_and(|l| l != "cotan" && l != "robust") {
+        let mollify = robust_choice("robust", args.mollify, MassKind::Barycentric)?.expect("robust").mollify;
+        if lap_kind.is_some_and(|l| l != "cotan" && l != "robust" && l != "intrinsic-delaunay") {
             robust_choice(lap_kind.unwrap_or("cotan"), None, kind)?;
         }
         return Outputs::with(|o| o.add_json(out, &check_mesh_robust(&shape, mollify)));

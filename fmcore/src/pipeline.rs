@@ -1,0 +1,164 @@
+//! The recommended pipeline of one pair, from two spectra to a point map (`fm-match`).
+//!
+//! Stages, each the fmcore function behind one tool (so that `fm-match --print-pipeline`
+//! prints commands whose outputs are the same bytes):
+//!
+//! 1. descriptors: WKS, `n_descr` energies from all stored eigenpairs (`fm-descriptors --kind wks`);
+//! 2. the solve at size `k_solve`: descriptor preservation, Laplacian and descriptor
+//!    commutativity, orientation preservation (`fm-solve`, its defaults, w_orient 1);
+//! 3. refinement to `k_final`:
+//!    - [`Preset::Isometric`]: flip-robust (`fm-search --init C --k-final KF`): the solve's map
+//!      and the best sign-search candidate (module [`crate::fmap::search`]) are both refined by
+//!      ZoomOut and the refined map whose point map preserves orientation best is kept. Measured
+//!      on 39 cross-subject FAUST_r pairs: mean error x100 16.36 (plain) -> 14.79, pairs above 10:
+//!      24 -> 17.
+//!    - [`Preset::Nonisometric`]: plain ZoomOut from the solve (`fm-zoomout`): on TOSCA gorilla
+//!      vs man the orientation selection made 29 of 35 pairs worse (35.01 -> 40.30).
+//! 4. the point map p2p_21 of the final map (ZoomOut's own search index).
+//!
+//! Cost: the search refines 32 sampled candidates (1000 farthest points each) and two full
+//! ZoomOuts instead of one.
+
+use crate::error::{FmError, Result};
+use crate::fmap::energy::{TermOptions, Weights};
+use crate::fmap::refine;
+use crate::fmap::search::{self, SearchOptions};
+use crate::fmap::solve::{self as fs, ShapeData, SolveOptions};
+use crate::spectral::descriptors::{self as ds, Kind, Params};
+use crate::Spectrum;
+use faer::Mat;
+
+/// What kind of pair: chooses the refinement (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preset {
+    Isometric,
+    Nonisometric,
+}
+
+impl std::str::FromStr for Preset {
+    type Err = FmError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "isometric" => Ok(Preset::Isometric),
+            "nonisometric" => Ok(Preset::Nonisometric),
+            _ => Err(FmError::usage(format!("unknown preset '{s}' (expected isometric or nonisometric)"))),
+        }
+    }
+}
+
+impl Preset {
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Isometric => "isometric",
+            Preset::Nonisometric => "nonisometric",
+        }
+    }
+}
+
+/// Parameters of [`match_spectra`]; the defaults are the README pipeline's (`make demo`).
+#[derive(Debug, Clone)]
+pub struct MatchOptions {
+    pub preset: Preset,
+    /// WKS energies.
+    pub n_descr: usize,
+    /// Size of the solve.
+    pub k_solve: usize,
+    /// Size of the final map (eigenpairs needed on both shapes).
+    pub k_final: usize,
+    /// Orientation-preservation weight of the solve.
+    pub w_orient: f64,
+    /// The sign search of the isometric preset.
+    pub search: SearchOptions,
+}
+
+impl Default for MatchOptions {
+    fn default() -> Self {
+        MatchOptions { preset: Preset::Isometric, n_descr: 100, k_solve: 50, k_final: 100, w_orient: 1.0, search: SearchOptions::default() }
+    }
+}
+
+/// The result of [`match_spectra`].
+#[derive(Debug, Clone)]
+pub struct Matched {
+    /// The final map (k_final x k_final).
+    pub c12: Mat<f64>,
+    pub p2p_21: Vec<usize>,
+    /// Which initial map won ("solve" or a sign pattern), with each refined map's orientation
+    /// agreement (isometric preset; empty otherwise).
+    pub chosen: String,
+    pub refined: Vec<(String, f64)>,
+    /// Seconds per stage, in order.
+    pub seconds: Vec<(&'static str, f64)>,
+}
+
+/// WKS descriptors of a spectrum as `fm-descriptors --kind wks -n N` computes them (every stored
+/// eigenpair up to 128).
+pub fn wks(s: &Spectrum, n_descr: usize) -> Result<Mat<f64>> {
+    let params = Params { n_descr, k: s.k().min(128), ..Params::default() };
+    ds::compute(Kind::Wks, &s.evals, s.evecs.as_ref(), &s.mass, &params)
+}
+
+/// The pipeline of the module docs on two spectra of triangle meshes with at least `k_final`
+/// eigenpairs each. `progress` receives a short message per stage.
+pub fn match_spectra(s1: &Spectrum, s2: &Spectrum, opts: &MatchOptions, progress: &mut dyn FnMut(&str)) -> Result<Matched> {
+    if opts.k_solve < 2 || opts.k_solve > opts.k_final {
+        return Err(FmError::usage(format!("the solve size {} must be between 2 and the final size {}", opts.k_solve, opts.k_final)));
+    }
+    for (s, which) in [(s1, "shape 1"), (s2, "shape 2")] {
+        if s.k() < opts.k_final {
+            return Err(FmError::input(format!("{which}: the final size {} needs as many eigenpairs, the spectrum has {}", opts.k_final, s.k())));
+        }
+        if s.mesh.is_none() {
+            return Err(FmError::input(format!("{which}: a triangle mesh is needed (orientation term and search)")));
+        }
+    }
+    let mut seconds = Vec::new();
+    let mut t = std::time::Instant::now();
+    let mut lap = |name: &'static str, t: &mut std::time::Instant| {
+        seconds.push((name, t.elapsed().as_secs_f64()));
+        *t = std::time::Instant::now();
+    };
+    progress("descriptors");
+    let (d1, d2) = rayon::join(|| wks(s1, opts.n_descr), || wks(s2, opts.n_descr));
+    let (d1, d2) = (d1?, d2?);
+    lap("descriptors", &mut t);
+    progress("solve");
+    let solve_opts = SolveOptions {
+        weights: Weights { orient: opts.w_orient, ..Weights::default() },
+        terms: TermOptions::default(),
+        ..SolveOptions::default()
+    };
+    let sh1 = ShapeData { evals: &s1.evals, evecs: s1.evecs.as_ref(), mass: &s1.mass, descr: d1.as_ref(), mesh: s1.mesh.as_ref() };
+    let sh2 = ShapeData { evals: &s2.evals, evecs: s2.evecs.as_ref(), mass: &s2.mass, descr: d2.as_ref(), mesh: s2.mesh.as_ref() };
+    let sol = fs::solve(&sh1, &sh2, opts.k_solve, opts.k_solve, &solve_opts)?;
+    lap("solve", &mut t);
+    let out = match opts.preset {
+        Preset::Nonisometric => {
+            progress("zoomout");
+            let r = refine::zoomout(sol.c.as_ref(), s1, s2, opts.k_final, 1, &mut |_, _| {})?;
+            let p2p_21 = r.p2p(s1, s2, false)?;
+            lap("refine", &mut t);
+            Matched { c12: r.c12, p2p_21, chosen: "solve".into(), refined: Vec::new(), seconds: Vec::new() }
+        }
+        Preset::Isometric => {
+            progress("sign search");
+            let found = search::sign_search(s1, s2, &opts.search, &mut |_, _| {})?;
+            lap("search", &mut t);
+            progress("refining");
+            let mut inits: Vec<(String, Mat<f64>)> =
+                search::distinct(&found.candidates, 1).into_iter().map(|c| (search::signs_label(&c.signs), c.c12.clone())).collect();
+            inits.push(("solve".into(), sol.c));
+            let refined = search::select(s1, s2, inits, opts.k_final, &mut |_, _| {})?;
+            lap("refine", &mut t);
+            let best = refined[0].clone();
+            Matched {
+                c12: best.c12,
+                p2p_21: best.p2p_21,
+                chosen: best.label,
+                refined: refined.iter().map(|r| (r.label.clone(), r.orientation)).collect(),
+                seconds: Vec::new(),
+            }
+        }
+    };
+    Ok(Matched { seconds, ..out })
+}
