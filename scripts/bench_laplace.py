@@ -11,7 +11,8 @@ Cases: the bundled FAUST_r tr_reg_000 (4999 vertices), LPS FAUST 15k when ../sha
 present, and that mesh subdivided 4:1 twice (about 240k vertices, written to a temp dir).
 
 Robust rows (issue 26; --no-robust skips them): `fm-laplace --laplacian robust` against
-robust_laplacian.mesh_laplacian on the 15k mesh, and `fm-laplace CLOUD.npy` (the point cloud
+robust_laplacian.mesh_laplacian on FAUST 6890 tr_reg_000, that mesh split 1:9 (62k vertices, as
+bench-refine) and the 15k mesh, and `fm-laplace CLOUD.npy` (the point cloud
 Laplacian, 30 neighbours) against robust_laplacian.point_cloud_laplacian on 100k points sampled
 uniformly (by area, seeded) on that mesh (a seeded unit sphere without ../shared/data); the
 package is timed in-process from np.load to np.savez (its import not counted), single-threaded
@@ -144,15 +145,31 @@ def sample_surface(v, f, n, seed=26):
 def robust_rows(td, big, rep):
     """The robust rows: (case, n, ours 1 thread, ours all threads, reference, agreement)."""
     rows = []
+
+    def mesh_row(label, path, n):
+        ours, theirs = td / "r_ours.npz", td / "r_ref.npz"
+        t1 = time_rust_args([path, "--laplacian", "robust", "-o", ours, "--threads", "1", "-q"], rep)
+        tn = time_rust_args([path, "--laplacian", "robust", "-o", ours, "-q"], rep)
+        tr = time_robust_ref("mesh", path, theirs, rep)
+        rows.append((label, n, t1, tn, tr, agree(ours, theirs)))
+
+    faust = SHARED / "faust_6890" / "tr_reg_000.off"
+    if faust.exists():
+        from pyFM.mesh import file_utils
+        from bench_refine import subdivide9
+        v, f = file_utils.read_off(str(faust))
+        mesh_row("robust mesh faust 6890", faust, len(v))
+        # The 62k mesh of bench-refine: every triangle split 1:9 (flat inside each original
+        # face, so the intrinsic flips have work to do).
+        v9, f9 = subdivide9(np.asarray(v), np.asarray(f))
+        p9 = td / "faust62k.off"
+        write_off(p9, v9, f9)
+        mesh_row("robust mesh faust 62k (1:9)", p9, len(v9))
     if big.exists():
         from pyFM.mesh import file_utils
         v, f = file_utils.read_off(str(big))
         v, f = np.asarray(v), np.asarray(f)
-        ours, theirs = td / "r_ours.npz", td / "r_ref.npz"
-        t1 = time_rust_args([big, "--laplacian", "robust", "-o", ours, "--threads", "1", "-q"], rep)
-        tn = time_rust_args([big, "--laplacian", "robust", "-o", ours, "-q"], rep)
-        tr = time_robust_ref("mesh", big, theirs, rep)
-        rows.append(("robust mesh lps 15k", len(v), t1, tn, tr, agree(ours, theirs)))
+        mesh_row("robust mesh lps 15k", big, len(v))
         pts = sample_surface(v, f, 100_000)
         label = "robust cloud 100k (lps 15k)"
     else:

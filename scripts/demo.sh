@@ -9,6 +9,9 @@
 #   -> fm-eval (geodesic error on shape 1 against the .vts ground truth)
 #   -> fm-render --pair (the picture of the map: shape 1 coloured by its coordinates, shape 2
 #   by the colours pulled through p2p_21) into $OUT/pair.png.
+# Then fm-match, the same pipeline in one process with the flip-robust refinement (its default
+# isometric preset), on the same pair and on tr_reg_000 <- tr_reg_013 (two subjects: the
+# tool-by-tool pipeline maps that pair left-right flipped), with its time and error.
 # The two shapes' per-shape chains (laplace, eigs, wks) run side by side, one thread each (as
 # `make -j2` runs them in `make bench`): on 2 cores that beats one shape after the other on two
 # threads. Prints the time of each stage, the wall-clock time of the whole pipeline and the mean
@@ -28,7 +31,7 @@ K_SOLVE=${K_SOLVE:-50}
 K_FINAL=${K_FINAL:-100}
 W_ORIENT=${W_ORIENT:-1}
 
-for t in fm-laplace fm-eigs fm-descriptors fm-solve fm-zoomout fm-eval fm-render; do
+for t in fm-laplace fm-eigs fm-descriptors fm-solve fm-zoomout fm-eval fm-render fm-match; do
     [ -x "$BIN/$t" ] || { echo "demo: $BIN/$t missing: run 'cargo build --release' first" >&2; exit 1; }
 done
 [ -f "$D/$A.off" ] || { echo "demo: $D/$A.off missing" >&2; exit 1; }
@@ -67,6 +70,20 @@ echo "$t0 $t1" >"$OUT/pipeline_wall.time"
 run eval pair "$BIN/fm-eval" -q "$D/$A.off" "$OUT/p2p_21.npy" --gt "$D/corres/$A.vts" "$D/corres/$B.vts" \
     --label "fmtools $A<-$B" -o "$OUT/report.json" --plot "$OUT/curve.png"
 run render pair "$BIN/fm-render" -q --pair "$D/$A.off" "$D/$B.off" "$OUT/p2p_21.npy" --size 1000,500 -o "$OUT/pair.png"
+# fm-match on the demo pair and on the two-subject pair, with the plain pipeline (its nonisometric
+# preset: fm-solve | fm-zoomout in one process) on the latter for comparison.
+C=tr_reg_013
+match() { # match TAG MESH_B EXTRA...: fm-match A <- MESH_B, its time and error report
+    local tag=$1 b=$2
+    shift 2
+    run "match-$tag" pair "$BIN/fm-match" -q "$D/$A.off" "$D/$b.off" "$@" -o "$OUT/p2p_21.$tag.npy" --report "$OUT/match.$tag.json"
+    "$BIN/fm-eval" -q "$D/$A.off" "$OUT/p2p_21.$tag.npy" --gt "$D/corres/$A.vts" "$D/corres/$b.vts" -o "$OUT/report.$tag.json"
+}
+match ab $B
+match ac $C
+match ac-plain $C --preset nonisometric
+"$BIN/fm-render" -q --pair "$D/$A.off" "$D/$C.off" "$OUT/p2p_21.ac.npy" --size 1000,500 -o "$OUT/pair_013.png"
+"$BIN/fm-render" -q --pair "$D/$A.off" "$D/$C.off" "$OUT/p2p_21.ac-plain.npy" --size 1000,500 -o "$OUT/pair_013_plain.png"
 
 python3 - "$OUT" "$K_EIGS" "$N_DESCR" "$K_SOLVE" "$K_FINAL" "$W_ORIENT" <<'PY'
 import glob, json, os, sys
@@ -93,8 +110,16 @@ pipe = sum(t[s] for s in stages if s != "eval")
 wall = seconds(os.path.join(out, "pipeline_wall.time"))
 print(f"  {'pipeline':<13} {wall:8.3f} s   wall clock, laplace .. zoomout and p2p ({pipe:.3f} s of stages one after the other)")
 print(f"  mean geodesic error x100: {100 * rep['mean']:.3f}   (median {100 * rep['median']:.3f})")
-json.dump({"times": t, "pipeline": pipe, "pipeline_wall": wall, "mean": rep["mean"], "median": rep["median"]},
+print("fm-match (the same pipeline in one process, flip-robust refinement):")
+match = {}
+for tag, pair, what in [("ab", "tr_reg_000 <- tr_reg_001", "fm-match"), ("ac", "tr_reg_000 <- tr_reg_013", "fm-match"),
+                        ("ac-plain", "tr_reg_000 <- tr_reg_013", "fm-match --preset nonisometric (the plain pipeline)")]:
+    e = json.load(open(os.path.join(out, f"report.{tag}.json")))["mean"]
+    s = seconds(os.path.join(out, f"match-{tag}.pair.time"))
+    match[tag] = {"mean": e, "seconds": s}
+    print(f"  {pair}: {what:<52} {s:6.2f} s   error x100 {100 * e:6.2f}")
+json.dump({"times": t, "pipeline": pipe, "pipeline_wall": wall, "mean": rep["mean"], "median": rep["median"], "match": match},
           open(os.path.join(out, "demo.json"), "w"), indent=1)
-print(f"  outputs in {out}/ (report.json, curve.png, pair.png)")
+print(f"  outputs in {out}/ (report.json, curve.png, pair.png, pair_013.png, pair_013_plain.png)")
 PY
 echo "  picture of the map: $OUT/pair.png"

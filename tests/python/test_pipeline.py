@@ -52,3 +52,17 @@ def test_demo_point_map_is_fm_p2p_of_the_final_map(demo, tmp_path):
                     str(out / "C12.npy"), "-o", str(sep)], check=True)
     ours, ref = np.load(out / "p2p_21.npy"), np.load(sep)
     assert ours.shape == (5000,) and np.array_equal(ours, ref)
+
+
+def test_demo_runs_fm_match_next_to_the_tools(demo):
+    """The demo's fm-match rows: on the demo pair the same error as the tool-by-tool pipeline
+    (its refinement may keep the same map), on tr_reg_000 <- tr_reg_013 unflipped while the plain
+    preset is flipped, and the two pictures of that pair."""
+    stdout, out = demo
+    res = json.loads((out / "demo.json").read_text())
+    m = res["match"]
+    assert m["ab"]["mean"] < THRESHOLD, m
+    assert m["ac"]["mean"] < 0.03 < 0.1 < m["ac-plain"]["mean"], m
+    for png in ("pair_013.png", "pair_013_plain.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "fm-match" in stdout
