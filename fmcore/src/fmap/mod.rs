@@ -18,6 +18,7 @@
 
 pub mod algebra;
 pub mod convert;
+pub mod extrinsic;
 pub mod energy;
 pub mod flow;
 pub mod map;

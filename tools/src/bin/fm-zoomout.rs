@@ -39,6 +39,22 @@ struct Args {
     /// Size increase per iteration.
     #[arg(long, default_value_t = 1, value_name = "S")]
     step: usize,
+    /// Extrinsic ZoomOut first (fmcore::fmap::extrinsic): the nearest-neighbour step also
+    /// compares the smoothed coordinates of both shapes, weight W, after a rigid alignment (no
+    /// reflection), from C12 truncated to --extrinsic-from up to --extrinsic-to; then plain
+    /// ZoomOut to K. Needs spectra with their meshes. W = 10 is the tested weight (shapes are
+    /// scaled to unit area first).
+    #[arg(long, value_name = "W")]
+    extrinsic: Option<f64>,
+    /// Size the extrinsic stage starts from (C12's leading block).
+    #[arg(long, default_value_t = 20, value_name = "K0")]
+    extrinsic_from: usize,
+    /// Size the extrinsic stage ends at (then plain ZoomOut to K).
+    #[arg(long, default_value_t = 60, value_name = "K1")]
+    extrinsic_to: usize,
+    /// Size increase per iteration of the extrinsic stage.
+    #[arg(long, default_value_t = 2, value_name = "S")]
+    extrinsic_step: usize,
     #[command(flatten)]
     out: RefinedOutputs,
     #[command(flatten)]
@@ -55,8 +71,18 @@ fn body(a: &Args) -> Result<()> {
     // The search index needs only the spectra: built before C12 is read, it overlaps the
     // upstream's work when C12 comes down a pipe.
     let index = refine::zoomout_index(&s1, &s2, a.k_final);
-    let c = read_fmap_for(&a.c12, &s1, &s2)?;
+    let mut c = read_fmap_for(&a.c12, &s1, &s2)?;
     let prog = Progress::new(TOOL, a.common.quiet);
+    if let Some(w) = a.extrinsic {
+        let k0 = a.extrinsic_from.min(c.nrows()).min(c.ncols());
+        let k1 = a.extrinsic_to.min(a.k_final);
+        if k0 < 1 || k1 < k0 {
+            return Err(fmcore::FmError::usage(format!("--extrinsic-from {k0} must be between 1 and --extrinsic-to {k1}")));
+        }
+        prog.update("extrinsic stage");
+        let head = c.as_ref().submatrix(0, 0, k0, k0).to_owned();
+        c = fmcore::fmap::extrinsic::zoomout_extrinsic(head.as_ref(), &s1, &s2, k1, a.extrinsic_step, w)?.c12;
+    }
     let r = refine::zoomout_indexed(c.as_ref(), &s1, &s2, a.k_final, a.step, index, &mut |it, k| {
         prog.update(&format!("iteration {it}, size {k}"))
     })
