@@ -92,8 +92,9 @@ fn shape_and_length_mismatches() {
     c.fails(&["s1.npz", "s2.npz", "--p2p", "p3.npy", "F1.npy", "-o", "o.npy"], 1, "p3.npy: point map has 3 entries but shape 2 has 4 vertices", &["o.npy"]);
     c.write("p9.npy", &npy_i64(&[4], &[0, 9, 2, 3]));
     c.fails(&["s1.npz", "s2.npz", "--p2p", "p9.npy", "F1.npy", "-o", "o.npy"], 1, "p9.npy: point map entry 1 is 9, out of range for shape 1 with 4 vertices", &["o.npy"]);
-    c.write("pneg.txt", b"0\n-1\n2\n3\n");
-    c.fails(&["s1.npz", "s2.npz", "--p2p", "pneg.txt", "F1.npy", "-o", "o.npy"], 1, "pneg.txt: point map entry 1 is -1", &["o.npy"]);
+    // -1 is "unmatched" (fm-partial --clutter); other negatives are errors.
+    c.write("pneg.txt", b"0\n-2\n2\n3\n");
+    c.fails(&["s1.npz", "s2.npz", "--p2p", "pneg.txt", "F1.npy", "-o", "o.npy"], 1, "pneg.txt: point map entry 1 is -2", &["o.npy"]);
     c.write("L5.txt", b"0\n1\n1\n2\n2\n");
     c.fails(&["s1.npz", "s2.npz", "--fmap", "C.npy", "--labels", "L5.txt", "-o", "o.npy"], 1, "L5.txt: 5 labels but the source shape s1.npz has 4 vertices", &["o.npy"]);
     c.write("L2d.npy", &npy_i64(&[2, 2], &[0, 1, 1, 2]));

@@ -83,7 +83,8 @@ pub fn pairs_identity(n1: usize, n2: usize) -> Result<Vec<GtPair>> {
     Ok((0..n2).map(|i| GtPair { x2: i, x1: i }).collect())
 }
 
-/// 0-based index ground truth `gt_21` (length n2, values in 0..n1): pairs (i, gt_21[i]).
+/// 0-based index ground truth `gt_21` (length n2, values in 0..n1): pairs (i, gt_21[i]). An
+/// entry -1 means "no counterpart" (DPFM's `.map` files, partial shapes) and gives no pair.
 pub fn pairs_from_index(gt_21: &[i64], n1: usize, n2: usize) -> Result<Vec<GtPair>> {
     if gt_21.len() != n2 {
         return Err(FmError::input(format!(
@@ -94,6 +95,7 @@ pub fn pairs_from_index(gt_21: &[i64], n1: usize, n2: usize) -> Result<Vec<GtPai
     gt_21
         .iter()
         .enumerate()
+        .filter(|(_, &v)| v != -1)
         .map(|(i, &v)| {
             if v < 0 || v as u64 >= n1 as u64 {
                 Err(FmError::input(format!(

@@ -90,6 +90,20 @@ impl PointMap {
         Ok(PointMap { p2p_21: p, n1 })
     }
 
+    /// A point map that may leave vertices of shape 2 unmatched (entry -1, as fm-partial
+    /// --clutter writes for scene vertices outside the matched part, and as DPFM's `.map` files
+    /// mark them): the map with those entries set to 0, and per entry whether it is unmatched.
+    /// Every other entry is validated as in [`PointMap::from_i64`] (-2 and below stay errors).
+    pub fn from_i64_partial(raw: &[i64], n1: usize, n2: Option<usize>) -> Result<(PointMap, Vec<bool>)> {
+        let unmatched: Vec<bool> = raw.iter().map(|&v| v == -1).collect();
+        let cleaned: Vec<i64> = raw.iter().map(|&v| if v == -1 { 0 } else { v }).collect();
+        if n1 == 0 && unmatched.iter().all(|&u| u) && !raw.is_empty() {
+            return Ok((PointMap { p2p_21: vec![0; raw.len()], n1 }, unmatched));
+        }
+        let pm = PointMap::from_i64(&cleaned, n1, n2)?;
+        Ok((pm, unmatched))
+    }
+
     /// The identity map of a shape with n vertices.
     pub fn identity(n: usize) -> PointMap {
         PointMap { p2p_21: (0..n).collect(), n1: n }

@@ -199,7 +199,8 @@ pub fn xyz_rgb_functions(vertices: &[[f64; 3]]) -> Mat<f64> {
 
 /// (n, 3) values in [0, 1] (clamped) to 8-bit colours.
 pub fn rgb_to_u8(rgb: MatRef<'_, f64>) -> Vec<[u8; 3]> {
-    let q = |v: f64| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    // NaN (no value: an unmatched vertex) is mid-grey.
+    let q = |v: f64| if v.is_nan() { 128 } else { (v.clamp(0.0, 1.0) * 255.0).round() as u8 };
     (0..rgb.nrows()).map(|i| [q(rgb[(i, 0)]), q(rgb[(i, 1)]), q(rgb[(i, 2)])]).collect()
 }
 

@@ -24,7 +24,9 @@
 //! vertex for each part vertex. Costs: O(k^2 p + k^3) per C-step evaluation, O(n k p) per
 //! v-step evaluation, no dense n x n anywhere.
 
+pub mod clutter;
 pub mod cstep;
+pub mod puzzle;
 use crate::numerics::lbfgs;
 pub mod refine;
 pub mod rank;
@@ -59,11 +61,14 @@ pub struct PartialOptions {
     pub rise_tol: f64,
     /// Initial C (k x k, part -> full) instead of the mask's `(max W - W) / max W`.
     pub init_c: Option<Mat<f64>>,
+    /// Soft indicator on the full shape masking B in the first C-step (default all ones; the
+    /// puzzle's partition-of-unity round passes its u_i here).
+    pub init_mask: Option<Vec<f64>>,
 }
 
 impl Default for PartialOptions {
     fn default() -> Self {
-        PartialOptions { k: 90, mu1: 1.0, mu2: 30.0, mu3: 1.0, mu4: 1e2, sigma: 0.2, outer: 4, c_iters: 1000, v_iters: 200, refine_from: 0, ref_area: 1.75e4, rise_tol: 0.05, init_c: None }
+        PartialOptions { k: 90, mu1: 1.0, mu2: 30.0, mu3: 1.0, mu4: 1e2, sigma: 0.2, outer: 4, c_iters: 1000, v_iters: 200, refine_from: 0, ref_area: 1.75e4, rise_tol: 0.05, init_c: None, init_mask: None }
     }
 }
 
@@ -92,6 +97,10 @@ pub struct PartialResult {
     pub area_part: f64,
     /// sum_i a_i eta(v_i).
     pub area_v: f64,
+    /// Relative residual of the kept outer iteration, `||C A - B(v)||_{2,1} / ||A||_{2,1}`: near
+    /// 0 when the part's descriptors are explained by the model's inside v, near 1 (or above)
+    /// when nothing matches (the clutter and puzzle tools reject parts by it).
+    pub fit: f64,
 }
 
 /// Check the inputs of [`partial_map`]: k against both spectra, the part's area against the
@@ -164,7 +173,12 @@ pub fn partial_map(full: &Spectrum, part: &Spectrum, mesh_full: &Mesh, g: MatRef
         None => (0..k * k).map(|x| (wmax - w[(x % k, x / k)]) / wmax.max(1e-300)).collect(),
     };
     let mut v: Vec<f64> = vec![1.0; full.n()];
-    let mut u: Vec<f64> = vec![1.0; full.n()];
+    let mut u: Vec<f64> = match &opt.init_mask {
+        Some(m) if m.len() == full.n() => m.clone(),
+        Some(m) => return Err(FmError::input(format!("initial mask has {} values, expected {}", m.len(), full.n()))),
+        None => vec![1.0; full.n()],
+    };
+    let a_norm: f64 = (0..a.ncols()).map(|j| a.col(j).norm_l2()).sum::<f64>().max(1e-300);
     let mut outer = Vec::new();
     let mut best: Option<(f64, Vec<f64>, Vec<f64>)> = None;
     for it in 0..opt.outer.max(1) {
@@ -213,6 +227,7 @@ pub fn partial_map(full: &Spectrum, part: &Spectrum, mesh_full: &Mesh, g: MatRef
         outer.push(OuterReport { c: cterms, v: vterms, c_iters: rep.n_iter, v_iters: vrep.n_iter });
         best = Some((cterms.total, c.clone(), u.clone()));
     }
+    let fit = outer.last().map(|o| o.v.data / a_norm).unwrap_or(f64::INFINITY);
     let (_, c_best, u_best) = best.expect("one outer iteration");
     let c_mat = MatRef::from_column_major_slice(&c_best, k, k).to_owned();
     let mut region: Vec<usize> = (0..full.n()).filter(|&i| u_best[i] > 0.5).collect();
@@ -236,7 +251,7 @@ pub fn partial_map(full: &Spectrum, part: &Spectrum, mesh_full: &Mesh, g: MatRef
         (c_mat, p)
     };
     let area_v = u_best.iter().zip(&full.mass).map(|(u, m)| u * m).sum();
-    Ok(PartialResult { c: c_out, v: u_best, p2p_21: p2p, r, slope: r as f64 / k as f64, outer, area_full, area_part, area_v })
+    Ok(PartialResult { c: c_out, v: u_best, p2p_21: p2p, r, slope: r as f64 / k as f64, outer, area_full, area_part, area_v, fit })
 }
 
 #[cfg(test)]

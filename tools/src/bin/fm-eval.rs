@@ -84,6 +84,8 @@ struct Report {
     n1: usize,
     n2: usize,
     n_sources: usize,
+    /// Ground-truth pairs skipped because the map leaves their shape-2 vertex unmatched (-1).
+    n_unmatched: usize,
     sqrt_area: f64,
     #[serde(flatten)]
     summary: eval::Summary,
@@ -120,7 +122,9 @@ fn body(a: &Args) -> Result<()> {
     mesh.validate().map_err(|e| e.context(display_name(mesh_path)))?;
     let n1 = mesh.n_vertices();
     let p2p_raw = read_index_vec(map_path)?;
-    let p2p = fmcore::PointMap::from_i64(&p2p_raw, n1, None).map(fmcore::PointMap::into_vec).map_err(|e| e.context(format!("{} vs {}", display_name(map_path), display_name(mesh_path))))?;
+    // -1 = unmatched (fm-partial --clutter): those pairs are skipped, and counted.
+    let (p2p, unmatched) = fmcore::PointMap::from_i64_partial(&p2p_raw, n1, None).map_err(|e| e.context(format!("{} vs {}", display_name(map_path), display_name(mesh_path))))?;
+    let p2p = p2p.into_vec();
     let n2 = p2p.len();
 
     let format = match a.gt_format {
@@ -129,7 +133,13 @@ fn body(a: &Args) -> Result<()> {
         None if a.gt.len() == 2 || a.gt[0].ends_with(".vts") => GtFormat::Vts,
         None => GtFormat::Index,
     };
-    let pairs = read_pairs(format, &a.gt, n1, n2, mesh_path, map_path)?;
+    let pairs_all = read_pairs(format, &a.gt, n1, n2, mesh_path, map_path)?;
+    let n_pairs_gt = pairs_all.len();
+    let pairs: Vec<GtPair> = pairs_all.into_iter().filter(|p| !unmatched[p.x2]).collect();
+    let n_unmatched = n_pairs_gt - pairs.len();
+    if pairs.is_empty() {
+        return Err(FmError::input(format!("{}: every ground-truth pair has an unmatched (-1) vertex of shape 2; nothing to evaluate", display_name(map_path))));
+    }
 
     let area = mesh.total_area();
     let sqrt_area = area.sqrt();
@@ -172,6 +182,7 @@ fn body(a: &Args) -> Result<()> {
         n1,
         n2,
         n_sources,
+        n_unmatched,
         sqrt_area,
         summary,
         seconds: t0.elapsed().as_secs_f64(),

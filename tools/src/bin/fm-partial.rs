@@ -82,6 +82,20 @@ struct Args {
     /// JSON report.
     #[arg(long, value_name = "JSON")]
     report: Option<String>,
+    /// PART is a scene with clutter (course 4.2): every connected component of it is matched
+    /// into FULL and kept when its relative residual is at most --max-fit and its point map's
+    /// metric distortion at most --max-distortion; p2p_21 is -1 on the rejected components.
+    #[arg(long)]
+    clutter: bool,
+    /// Largest relative residual ||C A - B(v)||_2,1 / ||A||_2,1 of an accepted component (--clutter).
+    #[arg(long, default_value_t = 0.5, value_name = "F", requires = "clutter")]
+    max_fit: f64,
+    /// Largest metric distortion of an accepted component's point map (--clutter).
+    #[arg(long, default_value_t = 0.6, value_name = "F", requires = "clutter")]
+    max_distortion: f64,
+    /// Output the indicator on PART (the scene), (n_part,) in [0, 1] (--clutter).
+    #[arg(long, value_name = "U.npy", requires = "clutter")]
+    part2_out: Option<String>,
     #[command(flatten)]
     common: CommonArgs,
 }
@@ -104,7 +118,7 @@ fn body(a: &Args) -> Result<()> {
         }
     }
     let (af, ap): (f64, f64) = (full.mass.iter().sum(), part.mass.iter().sum());
-    if ap > af {
+    if ap > af && !a.clutter {
         return Err(FmError::input(format!("{np}: the part's area {ap:.6} is larger than the full shape's {af:.6} ({nf})")));
     }
     let mesh = match &a.mesh1 {
@@ -148,6 +162,39 @@ fn body(a: &Args) -> Result<()> {
     };
     let prog = Progress::new(TOOL, a.common.quiet);
     let t0 = std::time::Instant::now();
+    if a.clutter {
+        let scene_mesh = part.mesh.clone().ok_or_else(|| FmError::input(format!("{np}: the spectrum stores no mesh (--clutter needs the scene's faces)")))?;
+        if scene_mesh.faces.is_empty() {
+            return Err(FmError::input(format!("{np}: the scene has no faces")));
+        }
+        let res = partial::clutter::clutter_map(&full, &mesh, g.view(), &part, &scene_mesh, f.view(), &opt, a.max_fit, a.max_distortion, &mut |m| prog.update(m))?;
+        prog.done();
+        let n_acc = res.candidates.iter().filter(|c| c.accepted).count();
+        let report = serde_json::json!({
+            "k": a.k, "components": res.candidates, "accepted": n_acc, "max_fit": a.max_fit, "max_distortion": a.max_distortion,
+            "area_full": af, "area_scene": ap,
+            "area_v": res.v.iter().zip(&full.mass).map(|(v, m)| v * m).sum::<f64>(),
+            "area_u": res.u.iter().zip(&part.mass).map(|(u, m)| u * m).sum::<f64>(),
+            "unmatched_vertices": res.p2p_21.iter().filter(|&&x| x < 0).count(),
+            "seconds": t0.elapsed().as_secs_f64(),
+        });
+        return Outputs::with(|o| {
+            o.add_matrix(a.output.as_deref(), res.c12.as_ref())?;
+            if a.p2p_out.is_some() {
+                o.add_bytes(a.p2p_out.as_deref(), fmcore::io::npy::npy_i64(&[res.p2p_21.len()], &res.p2p_21))?;
+            }
+            if a.v_out.is_some() {
+                o.add_vec(a.v_out.as_deref(), &res.v)?;
+            }
+            if a.part2_out.is_some() {
+                o.add_vec(a.part2_out.as_deref(), &res.u)?;
+            }
+            match &a.report {
+                Some(p) => o.add_json(Some(p), &report),
+                None => Ok(()),
+            }
+        });
+    }
     let res = partial::partial_map(&full, &part, &mesh, g.view(), f.view(), &opt, &mut |m| prog.update(m))?;
     prog.done();
     let report = serde_json::json!({

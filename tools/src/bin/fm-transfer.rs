@@ -255,10 +255,12 @@ fn algebra(a: &Args) -> Result<()> {
         let p21 = read_index_vec(&v[0])?;
         let p32 = read_index_vec(&v[1])?;
         // Shape 1's size is unknown here: only non-negativity of p2p_21 can be checked.
-        let p21 = PointMap::from_i64(&p21, usize::MAX, None).map_err(|e| e.context(display_name(&v[0])))?.into_vec();
-        let p32 = PointMap::from_i64(&p32, usize::MAX, None).map_err(|e| e.context(display_name(&v[1])))?.into_vec();
+        // -1 (unmatched) in either map gives -1 in the composition.
+        let (p21, u21) = PointMap::from_i64_partial(&p21, usize::MAX, None).map_err(|e| e.context(display_name(&v[0])))?;
+        let (p32, u32_) = PointMap::from_i64_partial(&p32, usize::MAX, None).map_err(|e| e.context(display_name(&v[1])))?;
+        let (p21, p32) = (p21.into_vec(), p32.into_vec());
         let p31 = algebra::compose_p2p(&p21, &p32).map_err(|e| e.context(display_name(&v[1])))?;
-        let p31: Vec<i64> = p31.iter().map(|&x| x as i64).collect();
+        let p31: Vec<i64> = p31.iter().enumerate().map(|(i, &x)| if u32_[i] || u21[p32[i]] { -1 } else { x as i64 }).collect();
         add(&mut outs, out, index_bytes(out, &p31))?;
     } else if let Some(p) = &a.invert {
         let c12 = read_matrix(p)?;
@@ -327,7 +329,8 @@ fn transfer(a: &Args) -> Result<()> {
     // The map, as a closure-free enum so both paths share the code below.
     enum Map {
         F { c: Mat<f64> },
-        P { p: Vec<usize> },
+        /// `unmatched[i]`: p2p_21[i] was -1 (fm-partial --clutter); g[i] is NaN, label -1.
+        P { p: Vec<usize>, unmatched: Vec<bool> },
     }
     let map = if let Some(cp) = &a.fmap {
         let mut c = read_matrix(cp)?;
@@ -341,8 +344,8 @@ fn transfer(a: &Args) -> Result<()> {
     } else {
         let pp = a.p2p.as_ref().unwrap();
         let raw = read_index_vec(pp)?;
-        let p = PointMap::from_i64(&raw, s1.n, Some(s2.n)).map_err(|e| e.context(display_name(pp)))?.into_vec();
-        Map::P { p }
+        let (p, unmatched) = PointMap::from_i64_partial(&raw, s1.n, Some(s2.n)).map_err(|e| e.context(display_name(pp)))?;
+        Map::P { p: p.into_vec(), unmatched }
     };
     let apply = |f: MatRef<'_, f64>| -> Result<Mat<f64>> {
         match &map {
@@ -350,7 +353,13 @@ fn transfer(a: &Args) -> Result<()> {
                 let (sp1, sp2) = (s1.spectrum.as_ref().unwrap(), s2.spectrum.as_ref().unwrap());
                 tr::transfer_fmap(c.as_ref(), sp1.evecs.as_ref(), &sp1.mass, sp2.evecs.as_ref(), f)
             }
-            Map::P { p } => Ok(tr::transfer_p2p(p, f)),
+            Map::P { p, unmatched } => {
+                let mut g = tr::transfer_p2p(p, f);
+                for (i, _) in unmatched.iter().enumerate().filter(|(_, &u)| u) {
+                    (0..g.ncols()).for_each(|j| g[(i, j)] = f64::NAN);
+                }
+                Ok(g)
+            }
         }
     };
 
@@ -380,7 +389,14 @@ fn transfer(a: &Args) -> Result<()> {
                 let (sp1, sp2) = (s1.spectrum.as_ref().unwrap(), s2.spectrum.as_ref().unwrap());
                 tr::transfer_labels_fmap(c.as_ref(), sp1.evecs.as_ref(), &sp1.mass, sp2.evecs.as_ref(), &l1)?
             }
-            Map::P { p } => tr::transfer_labels_p2p(p, &l1)?,
+            Map::P { p, unmatched } => {
+                let mut t = tr::transfer_labels_p2p(p, &l1)?;
+                for (i, _) in unmatched.iter().enumerate().filter(|(_, &u)| u) {
+                    t.labels[i] = -1;
+                    (0..t.soft.ncols()).for_each(|j| t.soft[(i, j)] = 0.0);
+                }
+                t
+            }
         };
         // Labels go to -o; without -o, to stdout unless other outputs were asked for.
         if out.is_some() || (a.soft_out.is_none() && !want_colors) {
