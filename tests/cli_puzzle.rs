@@ -52,7 +52,7 @@ fn bad_input_is_one_line_and_writes_nothing() {
     ];
     for (m, p, dm, dp, k, want) in cases {
         let (code, _, err) = go(m, p, dm, dp, k);
-        assert_eq!(code, 1, "{err}");
+        assert_eq!(code, 1, "{p}: {err}");
         assert_one_line_error(&err, "fm-puzzle");
         assert!(want.iter().all(|w| err.contains(w)), "{err}");
         assert_nothing_left(&d, &outs);

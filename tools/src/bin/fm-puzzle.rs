@@ -51,8 +51,7 @@ struct Args {
     /// Largest relative residual of an accepted part.
     #[arg(long, default_value_t = 0.5, value_name = "F")]
     max_fit: f64,
-    /// Largest metric distortion of an accepted part's point map (parts whose spectrum stores
-    /// no mesh are judged by the residual only).
+    /// Largest metric distortion of an accepted part's point map.
     #[arg(long, default_value_t = 0.6, value_name = "F")]
     max_distortion: f64,
     #[arg(long, default_value_t = 30.0, value_name = "W")]
@@ -107,10 +106,9 @@ fn body(a: &Args) -> Result<()> {
         if a.k > s.k() {
             return Err(FmError::input(format!("{name}: k = {} but only {} eigenpairs are stored", a.k, s.k())));
         }
-        if let Some(m) = &s.mesh {
-            if m.faces.is_empty() {
-                return Err(FmError::input(format!("{name}: the part has no faces")));
-            }
+        // The parts' meshes give the metric-distortion test.
+        if s.mesh.as_ref().is_none_or(|m| m.faces.is_empty()) {
+            return Err(FmError::input(format!("{name}: the part has no faces (fm-puzzle needs each part's mesh in its spectrum)")));
         }
         let ap: f64 = s.mass.iter().sum();
         if ap > area_m {
