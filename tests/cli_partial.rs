@@ -153,6 +153,22 @@ fn bad_input_is_one_line_and_writes_nothing() {
     assert_one_line_error(&err, "fm-partial");
     assert!(err.contains("d2.npy") && err.contains("descriptor rows"), "{err}");
     assert_nothing_left(&d, &outs);
+    // --clutter: a scene spectrum without its mesh (no faces).
+    let mut z = fmcore::io::npy::NpzIn::from_bytes(d.read("part.npz")).unwrap();
+    let mut o = fmcore::io::npy::NpzOut::new();
+    for name in ["evals", "evecs", "mass"] {
+        let a = z.req_f64(name).unwrap();
+        o.add(name, fmcore::io::npy::npy_f64(&a.shape, &a.data));
+    }
+    d.write("nomesh.npz", o.to_bytes().unwrap());
+    let (code, _, err) = run_code(PARTIAL, [
+        &d.p("full.npz"), &d.p("nomesh.npz"), "--descr1", &d.p("d1.npy"), "--descr2", &d.p("d2.npy"), "-k", "8", "--clutter",
+        "-o", &d.p("C.npy"), "--p2p-out", &d.p("p.npy"), "--part2-out", &d.p("v.npy"),
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert_one_line_error(&err, "fm-partial");
+    assert!(err.contains("nomesh.npz") && err.contains("no faces"), "{err}");
+    assert_nothing_left(&d, &outs);
     // Good input on the grid: every output, v in [0, 1], one full vertex per part vertex.
     let (code, _, err) = go("full.npz", "part.npz", "d1.npy", "d2.npy", "8");
     assert_eq!(code, 0, "{err}");

@@ -27,7 +27,12 @@ fm-partial full.npz part.npz --descr1 d1.npy --descr2 d2.npy -k 90 -o C12.npy --
 fm-eval full.off p2p_21.npy --gt gt_21.txt\n\n\
 Outputs: C12 (k x k, FULL -> PART, the transpose of the paper's C; rows of PART functions beyond r are zero), \
 p2p_21 (n_part,) int64 (a FULL vertex per PART vertex), v (n_full,) in [0, 1], the report (r, slope, energies per outer iteration, \
-area(v) vs area(PART)). All or none are written. FULL needs its mesh (stored by fm-eigs, or --mesh1)."
+area(v) vs area(PART)). All or none are written. FULL needs its mesh (stored by fm-eigs, or --mesh1).\n\n\
+--clutter (course 4.2): PART is a scene (it may be larger than FULL); each connected component is matched and kept \
+when its relative residual <= --max-fit and its point map's metric distortion <= --max-distortion. p2p_21 is -1 on the \
+rejected components (fm-eval and fm-transfer skip such vertices), --part2-out is the indicator on the scene, \
+--v-out the model's; the report lists every component.\n  \
+fm-partial model.npz scene.npz --descr1 d1.npy --descr2 d2.npy -k 90 --clutter -o C12.npy --p2p-out p21.npy --part2-out u.npy --report r.json"
 )]
 struct Args {
     /// Spectrum of the full shape (fm-eigs .npz).
@@ -163,7 +168,7 @@ fn body(a: &Args) -> Result<()> {
     let prog = Progress::new(TOOL, a.common.quiet);
     let t0 = std::time::Instant::now();
     if a.clutter {
-        let scene_mesh = part.mesh.clone().ok_or_else(|| FmError::input(format!("{np}: the spectrum stores no mesh (--clutter needs the scene's faces)")))?;
+        let scene_mesh = part.mesh.clone().ok_or_else(|| FmError::input(format!("{np}: the scene has no faces (--clutter needs the scene's mesh in its spectrum)")))?;
         if scene_mesh.faces.is_empty() {
             return Err(FmError::input(format!("{np}: the scene has no faces")));
         }
