@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network bench-ch3 clean
+.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network bench-ch3 bench-partial clean
 
 all: build
 
@@ -61,6 +61,9 @@ bench-network: build venv
 
 bench-ch3: build venv
 	$(PY) scripts/bench_ch3.py
+
+bench-partial: build venv
+	$(PY) scripts/bench_partial.py
 
 clean:
 	rm -rf out
