@@ -4,7 +4,8 @@
 //! (1) The bundled FAUST_r pair tr_reg_000 <- tr_reg_013 (two subjects): the plain pipeline
 //! (fm-match --preset nonisometric = fm-solve | fm-zoomout) maps it left-right flipped (error
 //! x100 about 28); the default isometric preset must not (about 2).
-//! (2) `--print-pipeline`: running the printed commands gives the same p2p_21 and C12 bytes.
+//! (2) `--print-pipeline`: running the printed commands gives the same p2p_21 and C12 bytes
+//! (both presets, and the isometric one with the extrinsic stage).
 //! (3) Bad input: one line, no output.
 
 mod common;
@@ -53,13 +54,15 @@ fn flipped_pair_comes_out_unflipped() {
 fn printed_pipeline_gives_the_same_files() {
     let d = tmpdir("print");
     let (m1, m2) = (mesh("tr_reg_000"), mesh("tr_reg_001"));
-    for preset in ["isometric", "nonisometric"] {
-        let (p, c) = (d.p(&format!("{preset}.p2p.npy")), d.p(&format!("{preset}.C12.npy")));
-        run_ok("fm-match", &[&m1, &m2, "-k", "60", "--preset", preset, "-o", &p, "--fmap-out", &c, "-q"]);
-        let script = String::from_utf8(run_ok("fm-match", &[&m1, &m2, "-k", "60", "--preset", preset, "--print-pipeline"])).unwrap();
+    for (preset, extrinsic, stages) in [("isometric", "0", 6), ("nonisometric", "0", 6), ("isometric", "10", 9)] {
+        let tag = format!("{preset}-{extrinsic}");
+        let (p, c) = (d.p(&format!("{tag}.p2p.npy")), d.p(&format!("{tag}.C12.npy")));
+        let opts = ["-k", "60", "--preset", preset, "--extrinsic", extrinsic];
+        run_ok("fm-match", &[&[m1.as_str(), m2.as_str()][..], &opts, &["-o", &p, "--fmap-out", &c, "-q"]].concat());
+        let script = String::from_utf8(run_ok("fm-match", &[&[m1.as_str(), m2.as_str()][..], &opts, &["--print-pipeline"]].concat())).unwrap();
         let lines: Vec<&str> = script.lines().collect();
-        assert_eq!(lines.len(), 6, "{script}");
-        let work = tmpdir(&format!("print-{preset}"));
+        assert_eq!(lines.len(), stages, "{script}");
+        let work = tmpdir(&format!("print-{tag}"));
         for line in &lines {
             // The bundled paths have no spaces or quotes, so splitting on whitespace is exact.
             let mut words = line.split_whitespace();
@@ -69,8 +72,8 @@ fn printed_pipeline_gives_the_same_files() {
             let o = std::process::Command::new(bin(tool)).args(&args).arg("-q").current_dir(work.path()).output().unwrap();
             assert!(o.status.success(), "{line}: {}", String::from_utf8_lossy(&o.stderr));
         }
-        assert!(work.read("p2p_21.npy") == std::fs::read(&p).unwrap(), "{preset}: p2p_21 differs from the printed pipeline's");
-        assert!(work.read("C12.npy") == std::fs::read(&c).unwrap(), "{preset}: C12 differs from the printed pipeline's");
+        assert!(work.read("p2p_21.npy") == std::fs::read(&p).unwrap(), "{tag}: p2p_21 differs from the printed pipeline's");
+        assert!(work.read("C12.npy") == std::fs::read(&c).unwrap(), "{tag}: C12 differs from the printed pipeline's");
     }
 }
 

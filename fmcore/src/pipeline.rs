@@ -7,11 +7,14 @@
 //! 2. the solve at size `k_solve`: descriptor preservation, Laplacian and descriptor
 //!    commutativity, orientation preservation (`fm-solve`, its defaults, w_orient 1);
 //! 3. refinement to `k_final`:
-//!    - [`Preset::Isometric`]: flip-robust (`fm-search --init C --k-final KF`): the solve's map
-//!      and the best sign-search candidate (module [`crate::fmap::search`]) are both refined by
-//!      ZoomOut and the refined map whose point map preserves orientation best is kept. Measured
-//!      on 39 cross-subject FAUST_r pairs: mean error x100 16.36 (plain) -> 14.79, pairs above 10:
-//!      24 -> 17.
+//!    - [`Preset::Isometric`]: flip-robust: the best sign-search candidate (module
+//!      [`crate::fmap::search`]; `fm-search -o`) and the solve's map are each refined by the
+//!      extrinsic ZoomOut of [`crate::fmap::extrinsic`] from their 20 x 20 block to
+//!      `extrinsic_to` (`fm-zoomout --extrinsic W`; off by default: weight 0), then both by
+//!      ZoomOut to `k_final`, and the refined map whose point map preserves orientation best is
+//!      kept (`fm-search --basins 0 --init ... --init ... --k-final KF`). Without the extrinsic
+//!      stage, measured on 39 cross-subject FAUST_r pairs: mean error x100 16.36 (plain) ->
+//!      14.79, pairs above 10: 24 -> 17.
 //!    - [`Preset::Nonisometric`]: plain ZoomOut from the solve (`fm-zoomout`): on TOSCA gorilla
 //!      vs man the orientation selection made 29 of 35 pairs worse (35.01 -> 40.30).
 //! 4. the point map p2p_21 of the final map (ZoomOut's own search index).
@@ -27,6 +30,9 @@ use crate::fmap::solve::{self as fs, ShapeData, SolveOptions};
 use crate::spectral::descriptors::{self as ds, Kind, Params};
 use crate::Spectrum;
 use faer::Mat;
+
+/// Size increase per iteration of the extrinsic stage (fm-zoomout's --extrinsic-step default).
+pub const EXTRINSIC_STEP: usize = 2;
 
 /// What kind of pair: chooses the refinement (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -69,11 +75,29 @@ pub struct MatchOptions {
     pub w_orient: f64,
     /// The sign search of the isometric preset.
     pub search: SearchOptions,
+    /// Weight of the extrinsic ZoomOut stage of the isometric preset (0 = none, the default),
+    /// its start and end sizes. Measured (w = 10, against plain ZoomOut from the same map), mean
+    /// error x100 on cross-subject FAUST_r pairs: 10.04 -> 4.47, 17.21 -> 3.70, 8.98 -> 2.41,
+    /// but 26.22 -> 34.76 and, selected by orientation inside fm-match, 000 <- 013 2.02 -> 14.49:
+    /// not a default yet.
+    pub extrinsic: f64,
+    pub extrinsic_from: usize,
+    pub extrinsic_to: usize,
 }
 
 impl Default for MatchOptions {
     fn default() -> Self {
-        MatchOptions { preset: Preset::Isometric, n_descr: 100, k_solve: 50, k_final: 100, w_orient: 1.0, search: SearchOptions::default() }
+        MatchOptions {
+            preset: Preset::Isometric,
+            n_descr: 100,
+            k_solve: 50,
+            k_final: 100,
+            w_orient: 1.0,
+            search: SearchOptions::default(),
+            extrinsic: 0.0,
+            extrinsic_from: 20,
+            extrinsic_to: 60,
+        }
     }
 }
 
@@ -148,6 +172,18 @@ pub fn match_spectra(s1: &Spectrum, s2: &Spectrum, opts: &MatchOptions, progress
             let mut inits: Vec<(String, Mat<f64>)> =
                 search::distinct(&found.candidates, 1).into_iter().map(|c| (search::signs_label(&c.signs), c.c12.clone())).collect();
             inits.push(("solve".into(), sol.c));
+            if opts.extrinsic > 0.0 {
+                progress("extrinsic refinement");
+                let k1 = opts.extrinsic_to.min(opts.k_final);
+                for (_, c) in inits.iter_mut() {
+                    let k0 = opts.extrinsic_from.min(c.nrows()).min(c.ncols()).min(k1);
+                    let head = c.as_ref().submatrix(0, 0, k0, k0).to_owned();
+                    // fm-zoomout --extrinsic W --k-final K1: the extrinsic stage, then a
+                    // ZoomOut from K1 to K1 (none).
+                    *c = crate::fmap::extrinsic::zoomout_extrinsic(head.as_ref(), s1, s2, k1, EXTRINSIC_STEP, opts.extrinsic)?.c12;
+                }
+                lap("extrinsic", &mut t);
+            }
             let refined = search::select(s1, s2, inits, opts.k_final, &mut |_, _| {})?;
             lap("refine", &mut t);
             let best = refined[0].clone();

@@ -49,6 +49,11 @@ struct Args {
     /// isometric or nonisometric.
     #[arg(long, default_value = "isometric", value_name = "PRESET")]
     preset: String,
+    /// Isometric preset: weight of an extrinsic ZoomOut stage on both initial maps before the
+    /// selection (fm-zoomout --extrinsic W; 0 = none, the default; 10 is the measured weight,
+    /// better on some pairs and worse on others, see fmcore::pipeline).
+    #[arg(long, default_value_t = 0.0, value_name = "W")]
+    extrinsic: f64,
     /// Output p2p_21 (n2,) int64 .npy; default stdout.
     #[arg(short, long, value_name = "P21")]
     output: Option<String>,
@@ -78,7 +83,10 @@ fn options(a: &Args) -> Result<MatchOptions> {
     if a.n_descr == 0 {
         return Err(FmError::usage("--n-descr must be at least 1"));
     }
-    let mut o = MatchOptions { preset, n_descr: a.n_descr, k_solve, k_final: a.k, ..MatchOptions::default() };
+    if !(a.extrinsic >= 0.0 && a.extrinsic.is_finite()) {
+        return Err(FmError::usage("--extrinsic must be finite and >= 0"));
+    }
+    let mut o = MatchOptions { preset, n_descr: a.n_descr, k_solve, k_final: a.k, extrinsic: a.extrinsic, ..MatchOptions::default() };
     // The sampled search never goes beyond the final size.
     o.search.k_search = o.search.k_search.min(a.k);
     Ok(o)
@@ -112,6 +120,24 @@ fn pipeline(a: &Args, o: &MatchOptions) -> Vec<String> {
         o.w_orient
     ));
     match o.preset {
+        Preset::Isometric if o.extrinsic > 0.0 => {
+            let (m, kk, ns) = (o.search.m, o.search.k_search, o.search.samples);
+            let k1 = o.extrinsic_to.min(k);
+            v.push(format!("fm-search {n1}.spec.npz {n2}.spec.npz -m {m} -k {kk} --samples {ns} -o C12_search.npy"));
+            for c in ["search", &format!("{ks}")] {
+                v.push(format!(
+                    "fm-zoomout {n1}.spec.npz {n2}.spec.npz C12_{c}.npy --k-final {k1} --extrinsic {} --extrinsic-from {} --extrinsic-to {k1} --extrinsic-step {} -o C12_{c}_x{k1}.npy",
+                    o.extrinsic,
+                    o.extrinsic_from,
+                    fmcore::pipeline::EXTRINSIC_STEP
+                ));
+            }
+            v.push(format!(
+                "fm-search {n1}.spec.npz {n2}.spec.npz --basins 0 --init C12_search_x{k1}.npy --init C12_{ks}_x{k1}.npy --k-final {k} -o {} --p2p-out {}",
+                q(c12),
+                q(out)
+            ));
+        }
         Preset::Isometric => v.push(format!(
             "fm-search {n1}.spec.npz {n2}.spec.npz -m {} -k {} --samples {} --init C12_{ks}.npy --k-final {k} -o {} --p2p-out {}",
             o.search.m,

@@ -19,7 +19,7 @@ refine C0 by ZoomOut on farthest-point samples of both shapes up to size K, conv
 it by orientation agreement: the fraction of the faces of shape 2 whose image triangle on shape 1 \
 is oriented like shape 1 (about 0.9 for a correct map of two consistently oriented meshes, near 0 for the \
 mirror image, in between for a partial flip). Without --k-final, writes the best candidate's C12 (K, K), ready \
-for fm-zoomout. With --k-final KF, the best B distinct candidates (--basins) and any --init maps (e.g. a \
+for fm-zoomout. With --k-final KF, the best B distinct candidates (--basins; 0 = no search) and any --init maps (e.g. a \
 descriptor solve from fm-solve) are each refined by ZoomOut to KF and the refined map with the highest \
 orientation agreement is written (KF x KF), with its point map (--p2p-out): only refined maps tell the \
 orientation-preserving front-back rotation of a body from the correct map.",
@@ -126,7 +126,12 @@ fn body(a: &Args) -> Result<()> {
     }
     let opts = SearchOptions { m: a.m, samples: a.samples, k_search: a.k };
     let prog = Progress::new(TOOL, a.common.quiet);
-    let search = sign_search(&s1, &s2, &opts, &mut |i, n| prog.update(&format!("candidate {i}/{n}")))?;
+    // --basins 0 with --init: only the given maps are refined and selected (no search).
+    let search = if a.basins == 0 {
+        fmcore::fmap::search::Search { candidates: Vec::new() }
+    } else {
+        sign_search(&s1, &s2, &opts, &mut |i, n| prog.update(&format!("candidate {i}/{n}")))?
+    };
     prog.done();
     let mut refined = Vec::new();
     if let Some(kf) = a.k_final {
@@ -149,7 +154,6 @@ fn body(a: &Args) -> Result<()> {
         refined = select(&s1, &s2, inits, kf, &mut |i, n| prog.update(&format!("refining {i}/{n}")))?;
         prog.done();
     }
-    let best = search.best();
     let report = Report {
         tool: TOOL,
         m: a.m,
@@ -170,7 +174,7 @@ fn body(a: &Args) -> Result<()> {
                 }
                 o.add_matrix(a.output.as_deref(), r.c12.as_ref())
             }
-            None => o.add_matrix(a.output.as_deref(), best.c12.as_ref()),
+            None => o.add_matrix(a.output.as_deref(), search.best().c12.as_ref()),
         }
     })
 }
