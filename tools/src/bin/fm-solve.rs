@@ -133,6 +133,14 @@ struct Args {
     /// With --coupled: write C21 (k1 x k2) .npy here.
     #[arg(long, value_name = "C21.npy")]
     c21_out: Option<String>,
+    /// Learned descriptor weights (fm-learn WEIGHTS.npz): both shapes' descriptor columns are
+    /// scaled by its `weights` (one per column, landmark kernels not included).
+    #[arg(long, value_name = "WEIGHTS.npz")]
+    weights: Option<String>,
+    /// With --weights: restrict the map to the first P functions of the learned subspace Y
+    /// (C12 Y_P Y_P^T; needs k1 = the K fm-learn used).
+    #[arg(long, value_name = "P", requires = "weights")]
+    subspace: Option<usize>,
     /// Write a JSON report (energies, weights, iterations) to this file.
     #[arg(long, value_name = "JSON")]
     report: Option<String>,
@@ -274,6 +282,18 @@ fn main() {
                 d1.view().ncols()
             )));
         }
+        // Learned weights (fm-learn): scale the descriptor columns of both shapes.
+        let learned = match &args.weights {
+            Some(p) => Some(read_learned(p, d1.view().ncols(), k1, args.subspace)?),
+            None => None,
+        };
+        if let Some((w, _)) = &learned {
+            for d in [&mut d1, &mut d2] {
+                let v = d.view();
+                let scaled = faer::Mat::from_fn(v.nrows(), v.ncols(), |i, j| v[(i, j)] * w[j]);
+                d.replace(scaled);
+            }
+        }
         // Landmarks enter as landmark kernel descriptors (pyFM preprocess(landmarks=...)).
         if let (Some(l1), Some(l2)) = (&args.landmarks1, &args.landmarks2) {
             let lm1 = read_landmarks(l1, s1.n(), &n1s)?;
@@ -350,7 +370,12 @@ fn main() {
         if args.coupled {
             return coupled(args, &sh1, &sh2, k1, &opts, d1.view().ncols(), w_orient, t0);
         }
-        let sol = fs::solve(&sh1, &sh2, k1, k2, &opts)?;
+        let mut sol = fs::solve(&sh1, &sh2, k1, k2, &opts)?;
+        if let Some((_, Some(yp))) = &learned {
+            // C12 Y_P Y_P^T
+            let cy = &sol.c * yp;
+            sol.c = &cy * yp.transpose();
+        }
         let names = ["descr", "lap", "dcomm", "orient"];
         let rank = |n: &str| sol.term(n).map_or(0, |t| t.rank);
         let secs = t0.elapsed().as_secs_f64();
@@ -375,6 +400,34 @@ fn main() {
             }
         })
     })
+}
+
+/// `--weights W.npz [--subspace P]`: the weights (d) and Y_P (k1 x P).
+fn read_learned(path: &str, d: usize, k1: usize, p: Option<usize>) -> Result<(Vec<f64>, Option<faer::Mat<f64>>)> {
+    let name = display_name(path).to_string();
+    let ctx = |e: FmError| e.context(&name);
+    let mut z = fmcore::io::npy::NpzIn::from_bytes(fmtools::read_bytes(path)?).map_err(ctx)?;
+    let w = z.req_f64("weights").map_err(ctx)?.into_vec1("weights").map_err(ctx)?;
+    if w.len() != d {
+        return Err(FmError::input(format!("{name}: {} weights but the descriptors have {d} columns", w.len())));
+    }
+    if w.iter().any(|v| !v.is_finite() || *v < 0.0) {
+        return Err(FmError::input(format!("{name}: the weights must be finite and non-negative")));
+    }
+    let y = match p {
+        None => None,
+        Some(p) => {
+            let y = z.mat("subspace").map_err(ctx)?.ok_or_else(|| FmError::input(format!("{name}: no `subspace` array")))?;
+            if y.nrows() != k1 || y.ncols() != k1 {
+                return Err(FmError::input(format!("{name}: the subspace is {}x{}, but k1 = {k1}", y.nrows(), y.ncols())));
+            }
+            if p == 0 || p > k1 {
+                return Err(FmError::usage(format!("--subspace {p}: must be in 1..={k1}")));
+            }
+            Some(faer::Mat::from_fn(k1, p, |i, j| y[(i, j)]))
+        }
+    };
+    Ok((w, y))
 }
 
 /// `--coupled`: C12 and C21 together (fmcore::fmap::solve::coupled).
