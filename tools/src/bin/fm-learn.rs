@@ -172,7 +172,7 @@ fn body(a: &Args) -> Result<()> {
             l.loss0,
             l.loss,
             l.n_iter,
-            if l.converged { "" } else { " (iteration limit)" }
+            if l.converged { "" } else { " (not converged: iteration limit or no further decrease)" }
         );
     }
     let mut z = NpzOut::new();
