@@ -328,3 +328,200 @@ mod tests {
         assert!(err < 1e-2, "edge length error {err:e}");
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Reduced basis (Boscaini et al. 2015).
+
+/// Shape 2's operators in shape 1's reduced basis: `Phi` (n x k, M1-orthonormal), shape 1's
+/// eigenvalues, and the semi-canonical shape differences of the identity map
+/// (`fm-shapediff --p2p identity --type semican`): `D_A = Phi^T M2 Phi`,
+/// `D_C = Lambda^+ Phi^T W2 Phi` (k x k).
+pub struct ReducedOperators<'a> {
+    pub phi: faer::MatRef<'a, f64>,
+    pub evals: &'a [f64],
+    pub d_a: Mat<f64>,
+    pub d_c: Mat<f64>,
+}
+
+/// `E(x) = ||Phi^T M(x) Phi - D_A||_F^2 + ||Lambda^+ Phi^T W(x) Phi - D_C||_F^2` (row 0 of the
+/// conformal part left out: lambda_0 = 0), with `M(x)` the lumped (barycentric) mass and `W(x)`
+/// the cotangent stiffness of the squared edge lengths x, and its gradient in x when `grad` is
+/// given. Infinite when a face violates the triangle inequality.
+pub fn reduced_energy(mesh: &Mesh, topo: &EdgeTopology, op: &ReducedOperators<'_>, x: &[f64], grad: Option<&mut [f64]>) -> f64 {
+    let (n, k) = (op.phi.nrows(), op.phi.ncols());
+    let nf = mesh.n_faces();
+    // Face areas and cotangents.
+    let mut area = vec![0.0; nf];
+    let mut cot = vec![[0.0; 3]; nf];
+    for (f, fe) in topo.face_edges.iter().enumerate() {
+        let [a, b, c] = [x[fe[0]], x[fe[1]], x[fe[2]]];
+        let s = 2.0 * (a * b + b * c + c * a) - (a * a + b * b + c * c);
+        if !(s > 0.0) {
+            return f64::INFINITY;
+        }
+        let ar = s.sqrt() / 4.0;
+        area[f] = ar;
+        let xs = [a, b, c];
+        for t in 0..3 {
+            cot[f][t] = (xs[(t + 1) % 3] + xs[(t + 2) % 3] - xs[t]) / (4.0 * ar);
+        }
+    }
+    let mut mass = vec![0.0; n];
+    for (f, face) in mesh.faces.iter().enumerate() {
+        for &v in face {
+            mass[v] += area[f] / 3.0;
+        }
+    }
+    let we: Vec<f64> = topo.edge_faces.iter().map(|fs| fs.iter().map(|&(f, t)| cot[f][t] / 2.0).sum()).collect();
+    // Phi^T M Phi and Phi^T W Phi.
+    let phi = op.phi;
+    let mphi = Mat::from_fn(n, k, |i, j| mass[i] * phi[(i, j)]);
+    let mut wphi = Mat::<f64>::zeros(n, k);
+    for (e, &[i, j]) in topo.edges.iter().enumerate() {
+        for c in 0..k {
+            let d = we[e] * (phi[(i, c)] - phi[(j, c)]);
+            wphi[(i, c)] += d;
+            wphi[(j, c)] -= d;
+        }
+    }
+    let pa = crate::fmap::energy::mm(phi.transpose(), mphi.as_ref());
+    let pw = crate::fmap::energy::mm(phi.transpose(), wphi.as_ref());
+    let smax = op.evals.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let linv: Vec<f64> = (0..k).map(|i| if i == 0 || op.evals[i].abs() <= 1e-12 * smax { 0.0 } else { 1.0 / op.evals[i] }).collect();
+    let ra = &pa - &op.d_a;
+    let rc = Mat::from_fn(k, k, |i, j| if linv[i] == 0.0 { 0.0 } else { linv[i] * pw[(i, j)] - op.d_c[(i, j)] });
+    let e = ra.squared_norm_l2() + rc.squared_norm_l2();
+    let Some(g) = grad else { return e };
+    // dE/dm_v = 2 phi_v^T R_A phi_v; dE/dw_e = d_e^T Gs d_e, Gs = sym(2 Lambda^+ R_C).
+    let pra = crate::fmap::energy::mm(phi, ra.as_ref());
+    let dm: Vec<f64> = (0..n).map(|v| 2.0 * (0..k).map(|c| pra[(v, c)] * phi[(v, c)]).sum::<f64>()).collect();
+    let gc = Mat::from_fn(k, k, |i, j| linv[i] * rc[(i, j)] + linv[j] * rc[(j, i)]);
+    let q = crate::fmap::energy::mm(phi, gc.as_ref());
+    let dw: Vec<f64> = topo
+        .edges
+        .iter()
+        .map(|&[i, j]| (0..k).map(|c| (phi[(i, c)] - phi[(j, c)]) * (q[(i, c)] - q[(j, c)])).sum())
+        .collect();
+    g.iter_mut().for_each(|v| *v = 0.0);
+    for (f, fe) in topo.face_edges.iter().enumerate() {
+        let xs = [x[fe[0]], x[fe[1]], x[fe[2]]];
+        let ar = area[f];
+        // dA/dx_t = (x_t' + x_t'' - x_t) / (16 A) = cot_t / 4.
+        let da: [f64; 3] = [cot[f][0] / 4.0, cot[f][1] / 4.0, cot[f][2] / 4.0];
+        let face = mesh.faces[f];
+        let mut ga = (dm[face[0]] + dm[face[1]] + dm[face[2]]) / 3.0;
+        // cot_t = N_t / (4A): dcot_t/dx_s = dN_t/dx_s / (4A) - cot_t / A dA/dx_s.
+        for t in 0..3 {
+            let gw = dw[fe[t]] / 2.0;
+            ga -= gw * cot[f][t] / ar;
+            for s in 0..3 {
+                let dn = if s == t { -1.0 } else { 1.0 };
+                g[fe[s]] += gw * dn / (4.0 * ar);
+            }
+        }
+        let _ = xs;
+        for s in 0..3 {
+            g[fe[s]] += ga * da[s];
+        }
+    }
+    e
+}
+
+/// Outcome of [`reduced_metric`].
+#[derive(Debug, Clone)]
+pub struct ReducedResult {
+    pub squared_lengths: Vec<f64>,
+    pub energy0: f64,
+    pub energy: f64,
+    pub iterations: usize,
+    /// The vertex positions fitted (an embedding of `squared_lengths`).
+    pub mesh: Mesh,
+}
+
+/// Squared edge lengths minimising [`reduced_energy`] by L-BFGS over vertex positions, from
+/// shape 1's (`mesh`).
+pub fn reduced_metric(mesh: &Mesh, topo: &EdgeTopology, op: &ReducedOperators<'_>, max_iter: usize) -> Result<ReducedResult> {
+    let k = op.phi.ncols();
+    if op.phi.nrows() != mesh.n_vertices() || op.d_a.shape() != (k, k) || op.d_c.shape() != (k, k) || op.evals.len() < k {
+        return Err(FmError::input(format!(
+            "the basis is {}x{} and the operators {}x{}, {}x{}, for a mesh of {} vertices",
+            op.phi.nrows(),
+            k,
+            op.d_a.nrows(),
+            op.d_a.ncols(),
+            op.d_c.nrows(),
+            op.d_c.ncols(),
+            mesh.n_vertices()
+        )));
+    }
+    // The unknowns are vertex positions p (from shape 1's), x_e = |p_i - p_j|^2: in the squared
+    // lengths themselves the steps are throttled by the triangle inequalities of thin faces.
+    let x1 = topo.squared_lengths(mesh);
+    let scale = (x1.iter().sum::<f64>() / x1.len().max(1) as f64).sqrt();
+    let edges = &topo.edges;
+    let lengths = |p: &[f64]| -> Vec<f64> {
+        edges.iter().map(|&[i, j]| (0..3).map(|c| (p[3 * i + c] - p[3 * j + c]).powi(2)).sum()).collect()
+    };
+    let mut gx = vec![0.0; x1.len()];
+    let rep = crate::numerics::lbfgs::minimize(
+        |q, g| {
+            let p: Vec<f64> = q.iter().map(|v| v * scale).collect();
+            let x = lengths(&p);
+            let f = reduced_energy(mesh, topo, op, &x, Some(&mut gx));
+            g.iter_mut().for_each(|v| *v = 0.0);
+            for (e, &[i, j]) in edges.iter().enumerate() {
+                for c in 0..3 {
+                    let d = 2.0 * gx[e] * (p[3 * i + c] - p[3 * j + c]) * scale;
+                    g[3 * i + c] += d;
+                    g[3 * j + c] -= d;
+                }
+            }
+            f
+        },
+        mesh.vertices_flat().iter().map(|v| v / scale).collect(),
+        crate::numerics::lbfgs::Options { max_iter, memory: 10 },
+        |s| s.f <= 1e-14 * s.f0 || s.g.iter().fold(0.0f64, |m, v| m.max(v.abs())) <= 1e-9 * s.g0_norm,
+    );
+    if !rep.f.is_finite() {
+        return Err(FmError::numeric("the reduced-basis fit degenerated a face"));
+    }
+    let p: Vec<f64> = rep.x.iter().map(|v| v * scale).collect();
+    let mut out = mesh.clone();
+    for (v, q) in out.vertices.iter_mut().enumerate() {
+        *q = [p[3 * v], p[3 * v + 1], p[3 * v + 2]];
+    }
+    Ok(ReducedResult { squared_lengths: lengths(&p), energy0: rep.f0, energy: rep.f, iterations: rep.n_iter, mesh: out })
+}
+
+#[cfg(test)]
+mod reduced_tests {
+    use super::*;
+
+    #[test]
+    fn reduced_gradient_matches_finite_differences() {
+        let mesh = crate::shape::primitives::icosphere(1);
+        let topo = EdgeTopology::new(&mesh).unwrap();
+        let n = mesh.n_vertices();
+        let k = 6;
+        let mut seed = 3u64;
+        let mut r = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let phi = Mat::from_fn(n, k, |_, _| r());
+        let evals: Vec<f64> = (0..k).map(|i| i as f64 * 1.5).collect();
+        let op = ReducedOperators { phi: phi.as_ref(), evals: &evals, d_a: Mat::from_fn(k, k, |_, _| r()), d_c: Mat::from_fn(k, k, |_, _| r()) };
+        let x: Vec<f64> = topo.squared_lengths(&mesh).iter().map(|v| v * (1.0 + 0.1 * r())).collect();
+        let mut g = vec![0.0; x.len()];
+        reduced_energy(&mesh, &topo, &op, &x, Some(&mut g));
+        let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for e in (0..x.len()).step_by(7) {
+            let h = 1e-6 * x[e];
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[e] += h;
+            xm[e] -= h;
+            let fd = (reduced_energy(&mesh, &topo, &op, &xp, None) - reduced_energy(&mesh, &topo, &op, &xm, None)) / (2.0 * h);
+            assert!((fd - g[e]).abs() < 1e-6 * gmax, "edge {e}: {} vs {fd}", g[e]);
+        }
+    }
+}

@@ -42,6 +42,17 @@ struct Args {
     /// An embedding of the recovered metric as a mesh.
     #[arg(short, long, value_name = "OUT.off")]
     output: Option<String>,
+    /// Reduced-basis mode (SD.npz with k x k `area` and `conformal`, from `fm-shapediff S1 S2
+    /// --p2p P21 --type semican`): shape 1's spectrum, whose first k eigenfunctions the operators
+    /// are expressed in.
+    #[arg(long, value_name = "S1.npz")]
+    spectrum: Option<String>,
+    /// Reduced-basis mode: use the leading K x K block of the operators (default: all).
+    #[arg(short = 'k', value_name = "K")]
+    k: Option<usize>,
+    /// Reduced-basis mode: L-BFGS iterations of the fit.
+    #[arg(long, default_value_t = 500, value_name = "N")]
+    fit_iters: usize,
     /// L-BFGS iterations of the embedding.
     #[arg(long, default_value_t = 5000, value_name = "N")]
     iters: usize,
@@ -53,13 +64,8 @@ fn main() {
     fmtools::main(TOOL, |a: &Args| &a.common, body)
 }
 
-fn body(a: &Args) -> Result<()> {
-    if a.lengths_out.is_none() && a.output.is_none() {
-        return Err(FmError::usage("give --lengths-out L.npz and/or -o OUT.off"));
-    }
-    check_outputs(&[a.lengths_out.as_deref(), a.output.as_deref()])?;
-    let mesh = read_mesh(&a.mesh1)?;
-    let (m2, w2, faces) = fmcore::io::formats::hat_sd_from_npz(read_bytes(&a.sd)?).map_err(|e| e.context(display_name(&a.sd)))?;
+fn full_information(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: Vec<u8>) -> Result<sfo::RecoveredMetric> {
+    let (m2, w2, faces) = fmcore::io::formats::hat_sd_from_npz(bytes).map_err(|e| e.context(display_name(&a.sd)))?;
     if m2.nrows() != mesh.n_vertices() || w2.nrows() != mesh.n_vertices() {
         return Err(FmError::input(format!(
             "{}: the operators are {}x{} but {} has {} vertices",
@@ -73,9 +79,76 @@ fn body(a: &Args) -> Result<()> {
     if faces != mesh.faces {
         return Err(FmError::input(format!("{}: its faces differ from those of {} (the same connectivity is needed)", display_name(&a.sd), display_name(&a.mesh1))));
     }
+    sfo::recover_metric(mesh, topo, &m2, &w2)
+}
+
+/// Reduced basis (Boscaini et al. 2015): the lengths fitted to the k x k operators.
+fn reduced(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: Vec<u8>) -> Result<sfo::RecoveredMetric> {
+    let sdn = display_name(&a.sd).to_string();
+    let Some(sp) = &a.spectrum else {
+        return Err(FmError::usage(format!("{sdn}: reduced-basis operators (no 'hat' flag) need --spectrum S1.npz")));
+    };
+    let mut z = fmcore::io::npy::NpzIn::from_bytes(bytes).map_err(|e| e.context(&sdn))?;
+    let mut op = |name: &str| -> Result<faer::Mat<f64>> {
+        let m = z.mat(name).map_err(|e| e.context(&sdn))?.ok_or_else(|| FmError::input(format!("{sdn}: no '{name}' array (write it with fm-shapediff, or --hat)")))?;
+        if m.nrows() != m.ncols() {
+            return Err(FmError::input(format!("{sdn}: '{name}' is {}x{}, not square (a --collection file?)", m.nrows(), m.ncols())));
+        }
+        Ok(m)
+    };
+    let (da, dc) = (op("area")?, op("conformal")?);
+    let kmax = da.nrows().min(dc.nrows());
+    let k = a.k.unwrap_or(kmax);
+    if k < 2 || k > kmax {
+        return Err(FmError::input(format!("{sdn}: -k {k} but the operators are {kmax}x{kmax}")));
+    }
+    let s1 = fmtools::read_spectrum_first(sp, k)?;
+    if s1.k() < k {
+        return Err(FmError::input(format!("{}: k = {k} but only {} eigenpairs are stored", display_name(sp), s1.k())));
+    }
+    if s1.n() != mesh.n_vertices() {
+        return Err(FmError::input(format!("{}: {} vertices but {} has {}", display_name(sp), s1.n(), display_name(&a.mesh1), mesh.n_vertices())));
+    }
+    let ops = sfo::ReducedOperators {
+        phi: s1.evecs.as_ref().subcols(0, k),
+        evals: &s1.evals[..k],
+        d_a: faer::Mat::from_fn(k, k, |i, j| da[(i, j)]),
+        d_c: faer::Mat::from_fn(k, k, |i, j| dc[(i, j)]),
+    };
+    let t = std::time::Instant::now();
+    let r = sfo::reduced_metric(mesh, topo, &ops, a.fit_iters)?;
+    if !a.common.quiet {
+        eprintln!("{TOOL}: reduced basis k = {k}: energy {:.3e} -> {:.3e} after {} iterations ({:.2} s)", r.energy0, r.energy, r.iterations, t.elapsed().as_secs_f64());
+    }
+    let areas = topo
+        .face_edges
+        .iter()
+        .map(|fe| {
+            let [p, q, w] = [r.squared_lengths[fe[0]], r.squared_lengths[fe[1]], r.squared_lengths[fe[2]]];
+            (2.0 * (p * q + q * w + w * p) - (p * p + q * q + w * w)).max(0.0).sqrt() / 4.0
+        })
+        .collect();
+    Ok(sfo::RecoveredMetric { areas, squared_lengths: r.squared_lengths })
+}
+
+fn body(a: &Args) -> Result<()> {
+    if a.lengths_out.is_none() && a.output.is_none() {
+        return Err(FmError::usage("give --lengths-out L.npz and/or -o OUT.off"));
+    }
+    check_outputs(&[a.lengths_out.as_deref(), a.output.as_deref()])?;
+    let mesh = read_mesh(&a.mesh1)?;
+    let sd_bytes = read_bytes(&a.sd)?;
     let t0 = std::time::Instant::now();
     let topo = EdgeTopology::new(&mesh)?;
-    let r = sfo::recover_metric(&mesh, &topo, &m2, &w2)?;
+    let is_hat = fmcore::io::npy::NpzIn::from_bytes(sd_bytes.clone()).map(|z| z.has("hat")).unwrap_or(true);
+    let r = if is_hat {
+        if a.spectrum.is_some() {
+            return Err(FmError::usage(format!("{}: a full-information SD needs no --spectrum", display_name(&a.sd))));
+        }
+        full_information(a, &mesh, &topo, sd_bytes)?
+    } else {
+        reduced(a, &mesh, &topo, sd_bytes)?
+    };
     let t_lin = t0.elapsed().as_secs_f64();
     let emb = match &a.output {
         Some(_) => {
