@@ -169,3 +169,55 @@ fn bad_input_is_one_line() {
     let (code, _, _) = run_code(SFO, [&a, &sd]);
     assert_ne!(code, 0);
 }
+
+/// Reduced basis (Boscaini et al. 2015): FAUST 6890 tr_reg_000 -> tr_reg_010 (identity map),
+/// semican operators at k = 10, 20, 40, 100 L-BFGS iterations with the default pull towards
+/// shape 1: the mean relative edge-length error decreases as k grows, and stays below shape 1's.
+#[test]
+fn faust_000_to_010_reduced_basis() {
+    let faust = shared_data("faust_6890");
+    let (p1, p2) = (faust.join("tr_reg_000.off").display().to_string(), faust.join("tr_reg_010.off").display().to_string());
+    if !Path::new(&p1).exists() || !Path::new(&p2).exists() {
+        eprintln!("skipped: {} is absent", faust.display());
+        return;
+    }
+    const EIGS: &str = env!("CARGO_BIN_EXE_fm-eigs");
+    let d = tmpdir("reduced");
+    let (s1, s2) = (d.p("s1.npz"), d.p("s2.npz"));
+    ok(EIGS, &[&p1, "-k", "40", "-q", "-o", &s1]);
+    ok(EIGS, &[&p2, "-k", "4", "-q", "-o", &s2]);
+    let (m1, m2) = (load_mesh(&p1), load_mesh(&p2));
+    let n = m1.n_vertices();
+    let ids: Vec<i64> = (0..n as i64).collect();
+    d.write("id.npy", fmcore::io::npy::npy_i64(&[n], &ids));
+    let topo = EdgeTopology::new(&m1).unwrap();
+    let truth: Vec<f64> = topo.squared_lengths(&m2).iter().map(|v| v.sqrt()).collect();
+    let mean_rel = |l: &[f64]| l.iter().zip(&truth).map(|(a, b)| ((a - b) / b).abs()).sum::<f64>() / l.len() as f64;
+    let start = mean_rel(&topo.squared_lengths(&m1).iter().map(|v| v.sqrt()).collect::<Vec<_>>());
+    let ks = [10usize, 20, 40];
+    for k in ks {
+        ok(SD, &[&s1, &s2, "--p2p", &d.p("id.npy"), "--type", "semican", "-k", &k.to_string(), "-q", "-o", &d.p(&format!("sd{k}.npz"))]);
+    }
+    let t = std::time::Instant::now();
+    let logs: Vec<String> = std::thread::scope(|sc| {
+        let hs: Vec<_> = ks
+            .iter()
+            .map(|&k| {
+                let (sd, l, s1, p1) = (d.p(&format!("sd{k}.npz")), d.p(&format!("L{k}.npz")), s1.clone(), p1.clone());
+                sc.spawn(move || ok(SFO, &[&p1, &sd, "--spectrum", &s1, "--fit-iters", "100", "--lengths-out", &l, "--threads", "1"]))
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let secs = t.elapsed().as_secs_f64();
+    let errs: Vec<f64> = ks.iter().map(|k| mean_rel(&read_lengths(&d.p(&format!("L{k}.npz"))).1)).collect();
+    eprintln!("FAUST 6890 000->010 reduced basis: mean rel edge error shape 1 {start:.5}, k = {ks:?}: {errs:.5?} ({secs:.1} s for the three fits in parallel); {}", logs.join(" "));
+    assert!(errs[0] < start, "{errs:?} vs start {start}");
+    for w in errs.windows(2) {
+        assert!(w[1] < w[0], "the error does not decrease with k: {errs:?}");
+    }
+    // A reduced SD without --spectrum: one-line usage error.
+    let (code, _, err) = run_code(SFO, &[&p1, &d.p("sd10.npz"), "--lengths-out", &d.p("x.npz")]);
+    assert_eq!(code, 2, "{err}");
+    assert_one_line_error(&err, &tool_name(SFO));
+}

@@ -438,9 +438,10 @@ pub struct ReducedResult {
     pub mesh: Mesh,
 }
 
-/// Squared edge lengths minimising [`reduced_energy`] by L-BFGS over vertex positions, from
-/// shape 1's (`mesh`).
-pub fn reduced_metric(mesh: &Mesh, topo: &EdgeTopology, op: &ReducedOperators<'_>, max_iter: usize) -> Result<ReducedResult> {
+/// Squared edge lengths minimising [`reduced_energy`] `+ reg mean_e ((x_e - x1_e) / x1_e)^2`
+/// (a pull towards shape 1's metric x1: the k x k operators leave most of the E lengths free)
+/// by L-BFGS over vertex positions, from shape 1's (`mesh`).
+pub fn reduced_metric(mesh: &Mesh, topo: &EdgeTopology, op: &ReducedOperators<'_>, reg: f64, max_iter: usize) -> Result<ReducedResult> {
     let k = op.phi.ncols();
     if op.phi.nrows() != mesh.n_vertices() || op.d_a.shape() != (k, k) || op.d_c.shape() != (k, k) || op.evals.len() < k {
         return Err(FmError::input(format!(
@@ -467,7 +468,14 @@ pub fn reduced_metric(mesh: &Mesh, topo: &EdgeTopology, op: &ReducedOperators<'_
         |q, g| {
             let p: Vec<f64> = q.iter().map(|v| v * scale).collect();
             let x = lengths(&p);
-            let f = reduced_energy(mesh, topo, op, &x, Some(&mut gx));
+            let mut f = reduced_energy(mesh, topo, op, &x, Some(&mut gx));
+            // + reg mean_e ((x_e - x1_e) / x1_e)^2
+            let ne = x.len() as f64;
+            for (e, (xe, x1e)) in x.iter().zip(&x1).enumerate() {
+                let r = (xe - x1e) / x1e;
+                f += reg * r * r / ne;
+                gx[e] += 2.0 * reg * r / x1e / ne;
+            }
             g.iter_mut().for_each(|v| *v = 0.0);
             for (e, &[i, j]) in edges.iter().enumerate() {
                 for c in 0..3 {

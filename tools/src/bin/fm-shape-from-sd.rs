@@ -53,6 +53,10 @@ struct Args {
     /// Reduced-basis mode: L-BFGS iterations of the fit.
     #[arg(long, default_value_t = 500, value_name = "N")]
     fit_iters: usize,
+    /// Reduced-basis mode: weight of the pull towards shape 1's edge lengths,
+    /// reg * mean_e ((x_e - x1_e) / x1_e)^2 (x: squared lengths).
+    #[arg(long, default_value_t = 1.0, value_name = "REG")]
+    fit_reg: f64,
     /// L-BFGS iterations of the embedding.
     #[arg(long, default_value_t = 5000, value_name = "N")]
     iters: usize,
@@ -116,7 +120,7 @@ fn reduced(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: Vec<u8>) -
         d_c: faer::Mat::from_fn(k, k, |i, j| dc[(i, j)]),
     };
     let t = std::time::Instant::now();
-    let r = sfo::reduced_metric(mesh, topo, &ops, a.fit_iters)?;
+    let r = sfo::reduced_metric(mesh, topo, &ops, a.fit_reg, a.fit_iters)?;
     if !a.common.quiet {
         eprintln!("{TOOL}: reduced basis k = {k}: energy {:.3e} -> {:.3e} after {} iterations ({:.2} s)", r.energy0, r.energy, r.iterations, t.elapsed().as_secs_f64());
     }
