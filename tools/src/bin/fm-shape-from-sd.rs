@@ -23,10 +23,20 @@ of the faces of MESH1 (D_A = M1^-1 M2 and D_C = W1^+ W2 are implied). The face a
 entries (M2_ij = (A_f + A_g)/12, M2_ii = sum A_f / 6; least squares), then the squared edge lengths x \
 from W2_ij = -(cot_f + cot_g)/2 with cot_f(e) = (x_e' + x_e'' - x_e)/(4 A_f) (E linear equations), \
 both by the normal equations and a sparse Cholesky. With -o, an embedding: vertex positions minimising \
-sum_e (|p_i - p_j|^2 - x_e)^2 by L-BFGS from MESH1's positions.",
+sum_e (|p_i - p_j|^2 - x_e)^2 by L-BFGS from MESH1's positions.\n\n\
+Reduced-basis mode (Boscaini et al. 2015), when SD.npz holds k x k `area` and `conformal` operators \
+(fm-shapediff S1.npz S2.npz --p2p P21.npy --type semican, P21 the identity when the shapes share \
+their faces) and --spectrum S1.npz gives shape 1's eigenbasis: squared edge lengths x minimising \
+||Phi^T M(x) Phi - D_A||^2 + ||Lambda^+ Phi^T W(x) Phi - D_C||^2 (lumped mass, cotangent stiffness, \
+row 0 of the conformal part left out) + REG mean_e ((x_e - x1_e)/x1_e)^2, by L-BFGS over vertex \
+positions from MESH1's (analytic gradient). k x k operators determine few of the E lengths: on FAUST \
+000 -> 010 the mean relative edge error goes from 0.1296 (shape 1's) to 0.1272 at k = 40; -o embeds the \
+fitted metric as in the full-information mode.",
     after_help = "Examples:\n  \
 fm-shapediff --hat a.off b.off -o sd.npz\n  \
-fm-shape-from-sd a.off sd.npz --lengths-out lengths.npz -o b_rec.off\n\n\
+fm-shape-from-sd a.off sd.npz --lengths-out lengths.npz -o b_rec.off\n  \
+fm-shapediff s1.npz s2.npz --p2p id.npy --type semican -k 40 -o sd40.npz\n  \
+fm-shape-from-sd a.off sd40.npz --spectrum s1.npz --lengths-out lengths.npz\n\n\
 Outputs: L.npz with `edges` (E, 2) int64 (each undirected edge once, i < j, sorted), `lengths` (E,) \
 f8 edge lengths, `squared_lengths` (E,) f8, `areas` (m,) f8 face areas; OUT: the embedding (OFF, \
 OBJ or PLY from the extension) with MESH1's faces."
@@ -34,7 +44,7 @@ OBJ or PLY from the extension) with MESH1's faces."
 struct Args {
     /// Shape 1's mesh (its faces are shape 2's).
     mesh1: String,
-    /// Full-information shape difference (fm-shapediff --hat).
+    /// Shape difference: full information (fm-shapediff --hat) or k x k semican operators.
     sd: String,
     /// The recovered metric as .npz (edges, lengths, squared_lengths, areas).
     #[arg(long, value_name = "L.npz")]
