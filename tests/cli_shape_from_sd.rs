@@ -216,8 +216,7 @@ fn faust_000_to_010_reduced_basis() {
     for w in errs.windows(2) {
         assert!(w[1] < w[0], "the error does not decrease with k: {errs:?}");
     }
-    // A reduced SD without --spectrum: one-line usage error.
-    let (code, _, err) = run_code(SFO, &[&p1, &d.p("sd10.npz"), "--lengths-out", &d.p("x.npz")]);
-    assert_eq!(code, 2, "{err}");
-    assert_one_line_error(&err, &tool_name(SFO));
+    // A reduced SD without --spectrum: a one-line error.
+    let err = fails(SFO, &[&p1, &d.p("sd10.npz"), "--lengths-out", &d.p("x.npz")]);
+    assert!(err.contains("--spectrum"), "{err}");
 }

@@ -100,7 +100,7 @@ fn full_information(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: V
 fn reduced(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: Vec<u8>) -> Result<sfo::RecoveredMetric> {
     let sdn = display_name(&a.sd).to_string();
     let Some(sp) = &a.spectrum else {
-        return Err(FmError::usage(format!("{sdn}: reduced-basis operators (no 'hat' flag) need --spectrum S1.npz")));
+        return Err(FmError::input(format!("{sdn}: no 'hat' flag: reduced-basis operators need --spectrum S1.npz (or write a full-information SD with fm-shapediff --hat)")));
     };
     let mut z = fmcore::io::npy::NpzIn::from_bytes(bytes).map_err(|e| e.context(&sdn))?;
     let mut op = |name: &str| -> Result<faer::Mat<f64>> {
