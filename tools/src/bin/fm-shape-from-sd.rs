@@ -23,10 +23,20 @@ of the faces of MESH1 (D_A = M1^-1 M2 and D_C = W1^+ W2 are implied). The face a
 entries (M2_ij = (A_f + A_g)/12, M2_ii = sum A_f / 6; least squares), then the squared edge lengths x \
 from W2_ij = -(cot_f + cot_g)/2 with cot_f(e) = (x_e' + x_e'' - x_e)/(4 A_f) (E linear equations), \
 both by the normal equations and a sparse Cholesky. With -o, an embedding: vertex positions minimising \
-sum_e (|p_i - p_j|^2 - x_e)^2 by L-BFGS from MESH1's positions.",
+sum_e (|p_i - p_j|^2 - x_e)^2 by L-BFGS from MESH1's positions.\n\n\
+Reduced-basis mode (Boscaini et al. 2015), when SD.npz holds k x k `area` and `conformal` operators \
+(fm-shapediff S1.npz S2.npz --p2p P21.npy --type semican, P21 the identity when the shapes share \
+their faces) and --spectrum S1.npz gives shape 1's eigenbasis: squared edge lengths x minimising \
+||Phi^T M(x) Phi - D_A||^2 + ||Lambda^+ Phi^T W(x) Phi - D_C||^2 (lumped mass, cotangent stiffness, \
+row 0 of the conformal part left out) + REG mean_e ((x_e - x1_e)/x1_e)^2, by L-BFGS over vertex \
+positions from MESH1's (analytic gradient). k x k operators determine few of the E lengths: on FAUST \
+000 -> 010 the mean relative edge error goes from 0.1296 (shape 1's) to 0.1272 at k = 40; -o embeds the \
+fitted metric as in the full-information mode.",
     after_help = "Examples:\n  \
 fm-shapediff --hat a.off b.off -o sd.npz\n  \
-fm-shape-from-sd a.off sd.npz --lengths-out lengths.npz -o b_rec.off\n\n\
+fm-shape-from-sd a.off sd.npz --lengths-out lengths.npz -o b_rec.off\n  \
+fm-shapediff s1.npz s2.npz --p2p id.npy --type semican -k 40 -o sd40.npz\n  \
+fm-shape-from-sd a.off sd40.npz --spectrum s1.npz --lengths-out lengths.npz\n\n\
 Outputs: L.npz with `edges` (E, 2) int64 (each undirected edge once, i < j, sorted), `lengths` (E,) \
 f8 edge lengths, `squared_lengths` (E,) f8, `areas` (m,) f8 face areas; OUT: the embedding (OFF, \
 OBJ or PLY from the extension) with MESH1's faces."
@@ -34,7 +44,7 @@ OBJ or PLY from the extension) with MESH1's faces."
 struct Args {
     /// Shape 1's mesh (its faces are shape 2's).
     mesh1: String,
-    /// Full-information shape difference (fm-shapediff --hat).
+    /// Shape difference: full information (fm-shapediff --hat) or k x k semican operators.
     sd: String,
     /// The recovered metric as .npz (edges, lengths, squared_lengths, areas).
     #[arg(long, value_name = "L.npz")]
@@ -42,6 +52,21 @@ struct Args {
     /// An embedding of the recovered metric as a mesh.
     #[arg(short, long, value_name = "OUT.off")]
     output: Option<String>,
+    /// Reduced-basis mode (SD.npz with k x k `area` and `conformal`, from `fm-shapediff S1 S2
+    /// --p2p P21 --type semican`): shape 1's spectrum, whose first k eigenfunctions the operators
+    /// are expressed in.
+    #[arg(long, value_name = "S1.npz")]
+    spectrum: Option<String>,
+    /// Reduced-basis mode: use the leading K x K block of the operators (default: all).
+    #[arg(short = 'k', value_name = "K")]
+    k: Option<usize>,
+    /// Reduced-basis mode: L-BFGS iterations of the fit.
+    #[arg(long, default_value_t = 500, value_name = "N")]
+    fit_iters: usize,
+    /// Reduced-basis mode: weight of the pull towards shape 1's edge lengths,
+    /// reg * mean_e ((x_e - x1_e) / x1_e)^2 (x: squared lengths).
+    #[arg(long, default_value_t = 1.0, value_name = "REG")]
+    fit_reg: f64,
     /// L-BFGS iterations of the embedding.
     #[arg(long, default_value_t = 5000, value_name = "N")]
     iters: usize,
@@ -53,13 +78,8 @@ fn main() {
     fmtools::main(TOOL, |a: &Args| &a.common, body)
 }
 
-fn body(a: &Args) -> Result<()> {
-    if a.lengths_out.is_none() && a.output.is_none() {
-        return Err(FmError::usage("give --lengths-out L.npz and/or -o OUT.off"));
-    }
-    check_outputs(&[a.lengths_out.as_deref(), a.output.as_deref()])?;
-    let mesh = read_mesh(&a.mesh1)?;
-    let (m2, w2, faces) = fmcore::io::formats::hat_sd_from_npz(read_bytes(&a.sd)?).map_err(|e| e.context(display_name(&a.sd)))?;
+fn full_information(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: Vec<u8>) -> Result<sfo::RecoveredMetric> {
+    let (m2, w2, faces) = fmcore::io::formats::hat_sd_from_npz(bytes).map_err(|e| e.context(display_name(&a.sd)))?;
     if m2.nrows() != mesh.n_vertices() || w2.nrows() != mesh.n_vertices() {
         return Err(FmError::input(format!(
             "{}: the operators are {}x{} but {} has {} vertices",
@@ -73,9 +93,76 @@ fn body(a: &Args) -> Result<()> {
     if faces != mesh.faces {
         return Err(FmError::input(format!("{}: its faces differ from those of {} (the same connectivity is needed)", display_name(&a.sd), display_name(&a.mesh1))));
     }
+    sfo::recover_metric(mesh, topo, &m2, &w2)
+}
+
+/// Reduced basis (Boscaini et al. 2015): the lengths fitted to the k x k operators.
+fn reduced(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: Vec<u8>) -> Result<sfo::RecoveredMetric> {
+    let sdn = display_name(&a.sd).to_string();
+    let Some(sp) = &a.spectrum else {
+        return Err(FmError::input(format!("{sdn}: no 'hat' flag: reduced-basis operators need --spectrum S1.npz (or write a full-information SD with fm-shapediff --hat)")));
+    };
+    let mut z = fmcore::io::npy::NpzIn::from_bytes(bytes).map_err(|e| e.context(&sdn))?;
+    let mut op = |name: &str| -> Result<faer::Mat<f64>> {
+        let m = z.mat(name).map_err(|e| e.context(&sdn))?.ok_or_else(|| FmError::input(format!("{sdn}: no '{name}' array (write it with fm-shapediff, or --hat)")))?;
+        if m.nrows() != m.ncols() {
+            return Err(FmError::input(format!("{sdn}: '{name}' is {}x{}, not square (a --collection file?)", m.nrows(), m.ncols())));
+        }
+        Ok(m)
+    };
+    let (da, dc) = (op("area")?, op("conformal")?);
+    let kmax = da.nrows().min(dc.nrows());
+    let k = a.k.unwrap_or(kmax);
+    if k < 2 || k > kmax {
+        return Err(FmError::input(format!("{sdn}: -k {k} but the operators are {kmax}x{kmax}")));
+    }
+    let s1 = fmtools::read_spectrum_first(sp, k)?;
+    if s1.k() < k {
+        return Err(FmError::input(format!("{}: k = {k} but only {} eigenpairs are stored", display_name(sp), s1.k())));
+    }
+    if s1.n() != mesh.n_vertices() {
+        return Err(FmError::input(format!("{}: {} vertices but {} has {}", display_name(sp), s1.n(), display_name(&a.mesh1), mesh.n_vertices())));
+    }
+    let ops = sfo::ReducedOperators {
+        phi: s1.evecs.as_ref().subcols(0, k),
+        evals: &s1.evals[..k],
+        d_a: faer::Mat::from_fn(k, k, |i, j| da[(i, j)]),
+        d_c: faer::Mat::from_fn(k, k, |i, j| dc[(i, j)]),
+    };
+    let t = std::time::Instant::now();
+    let r = sfo::reduced_metric(mesh, topo, &ops, a.fit_reg, a.fit_iters)?;
+    if !a.common.quiet {
+        eprintln!("{TOOL}: reduced basis k = {k}: energy {:.3e} -> {:.3e} after {} iterations ({:.2} s)", r.energy0, r.energy, r.iterations, t.elapsed().as_secs_f64());
+    }
+    let areas = topo
+        .face_edges
+        .iter()
+        .map(|fe| {
+            let [p, q, w] = [r.squared_lengths[fe[0]], r.squared_lengths[fe[1]], r.squared_lengths[fe[2]]];
+            (2.0 * (p * q + q * w + w * p) - (p * p + q * q + w * w)).max(0.0).sqrt() / 4.0
+        })
+        .collect();
+    Ok(sfo::RecoveredMetric { areas, squared_lengths: r.squared_lengths })
+}
+
+fn body(a: &Args) -> Result<()> {
+    if a.lengths_out.is_none() && a.output.is_none() {
+        return Err(FmError::usage("give --lengths-out L.npz and/or -o OUT.off"));
+    }
+    check_outputs(&[a.lengths_out.as_deref(), a.output.as_deref()])?;
+    let mesh = read_mesh(&a.mesh1)?;
+    let sd_bytes = read_bytes(&a.sd)?;
     let t0 = std::time::Instant::now();
     let topo = EdgeTopology::new(&mesh)?;
-    let r = sfo::recover_metric(&mesh, &topo, &m2, &w2)?;
+    let is_hat = fmcore::io::npy::NpzIn::from_bytes(sd_bytes.clone()).map(|z| z.has("hat")).unwrap_or(true);
+    let r = if is_hat {
+        if a.spectrum.is_some() {
+            return Err(FmError::usage(format!("{}: a full-information SD needs no --spectrum", display_name(&a.sd))));
+        }
+        full_information(a, &mesh, &topo, sd_bytes)?
+    } else {
+        reduced(a, &mesh, &topo, sd_bytes)?
+    };
     let t_lin = t0.elapsed().as_secs_f64();
     let emb = match &a.output {
         Some(_) => {
