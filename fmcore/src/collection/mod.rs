@@ -32,6 +32,7 @@
 //!   pair, characteristic shape differences, and Consistent ZoomOut (Huang et al. 2020), as
 //!   pyFM 1.3.1's `FMN`.
 
+pub mod icsm;
 pub mod network;
 pub mod shape_difference;
 pub mod shape_from_operators;

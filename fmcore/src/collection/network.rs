@@ -412,11 +412,14 @@ pub struct ZoomOptions {
     /// Per shape, the vertices used in all but the last iteration (None: all vertices).
     pub subsample: Option<Vec<Vec<usize>>>,
     pub isometric: bool,
+    /// Edge weights recomputed by ICSM ([`super::icsm`]) at every iteration (after the
+    /// isometric step), as pyFM's `weight_type="icsm"`; otherwise the edges' own weights.
+    pub icsm: bool,
 }
 
 impl Default for ZoomOptions {
     fn default() -> Self {
-        ZoomOptions { iters: 10, step: 1, cclb_ratio: 0.9, subsample: None, isometric: true }
+        ZoomOptions { iters: 10, step: 1, cclb_ratio: 0.9, subsample: None, isometric: true, icsm: false }
     }
 }
 
@@ -430,6 +433,11 @@ pub struct ZoomIteration {
     pub clb_energy: f64,
     pub cycle_error_mean: f64,
     pub cycle_error_max: f64,
+    /// With ICSM weights: the linear program's optimum and the edges' weights (edge order).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub icsm_objective: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weights: Option<Vec<f64>>,
 }
 
 /// The end state of a Consistent ZoomOut: the edges' maps at the final size, the last CCLB
@@ -476,6 +484,14 @@ pub fn consistent_zoomout(spectra: &[&Spectrum], edges: &[Edge], m_init: usize, 
             set_isometries(&mut cur, m);
         }
         let (ce_mean, ce_max, _) = edge_cycle_errors(n, &cur, m);
+        let mut icsm_objective = None;
+        if opt.icsm {
+            let r = super::icsm::icsm_weights(n, &cur, m)?;
+            for (e, &w) in cur.iter_mut().zip(&r.weights) {
+                e.w = w;
+            }
+            icsm_objective = Some(r.objective);
+        }
         let l = clb(n, &cur, m)?;
         let energy = l.energy(&cur);
         let mc = ((opt.cclb_ratio * m as f64).floor() as usize).clamp(1, m);
@@ -511,7 +527,8 @@ pub fn consistent_zoomout(spectra: &[&Spectrum], edges: &[Edge], m_init: usize, 
             };
             next.push(Edge { i: e.i, j: e.j, c, w: e.w });
         }
-        history.push(ZoomIteration { m, m_cclb: mc, clb_energy: energy, cycle_error_mean: ce_mean, cycle_error_max: ce_max });
+        let weights = opt.icsm.then(|| cur.iter().map(|e| e.w).collect());
+        history.push(ZoomIteration { m, m_cclb: mc, clb_energy: energy, cycle_error_mean: ce_mean, cycle_error_max: ce_max, icsm_objective, weights });
         cur = next;
         m = new_m;
         last = Some(cb);

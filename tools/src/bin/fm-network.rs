@@ -75,6 +75,11 @@ struct Args {
     /// Consistent ZoomOut: keep both maps of opposite edges (pyFM isometric=False).
     #[arg(long)]
     no_isometric: bool,
+    /// Edge weights: `adjacency` (1, or the 4th column of EDGES.txt) or `icsm` (pyFM's
+    /// weight_type="icsm": exp(-x^2/2) of each edge's share x of the 3-cycle inconsistency,
+    /// from a linear program; recomputed at every Consistent ZoomOut iteration).
+    #[arg(long, default_value = "adjacency", value_parser = ["adjacency", "icsm"], value_name = "KIND")]
+    weights: String,
     /// Which maps to write: all ordered pairs, or only the edges.
     #[arg(long, default_value = "all", value_parser = ["all", "edges"], value_name = "WHICH")]
     pairs: String,
@@ -203,6 +208,12 @@ fn body(a: &Args) -> Result<()> {
     let k = a.k.unwrap_or_else(|| {
         in_edges.iter().filter_map(|e| if let EdgeMap::F(c) = &e.map { Some(c.nrows().min(c.ncols())) } else { None }).min().unwrap_or(30.min(kmin_spec))
     });
+    let icsm = a.weights == "icsm";
+    if icsm {
+        if let Some(e) = in_edges.iter().find(|e| e.w != 1.0) {
+            return Err(FmError::usage(format!("{}: edge {} {} has a weight, and --weights icsm computes them (drop one)", a.edges, e.i, e.j)));
+        }
+    }
     let k_final = k + a.zoomout_iters * a.step;
     for (i, s) in spectra.iter().enumerate() {
         if s.k() < k_final {
@@ -228,6 +239,16 @@ fn body(a: &Args) -> Result<()> {
     }
     net::check(n, &edges, k).map_err(|e| e.context(&a.edges))?;
     let (in_cyc_mean, in_cyc_max, in_cycles) = net::edge_cycle_errors(n, &edges, k);
+    let mut icsm_report = None;
+    if icsm && a.zoomout_iters == 0 {
+        let r = fmcore::collection::icsm::icsm_weights(n, &edges, k).map_err(|e| e.context(&a.edges))?;
+        for (e, &w) in edges.iter_mut().zip(&r.weights) {
+            e.w = w;
+        }
+        icsm_report = Some(r);
+    } else if icsm && net::components(n, &edges).len() == 1 && fmcore::collection::icsm::three_cycles(n, &edges).is_empty() {
+        return Err(FmError::input(format!("{}: --weights icsm needs 3-cycles i -> j -> k -> i among the edges, and there are none", a.edges)));
+    }
 
     let prog = Progress::new(TOOL, a.common.quiet);
     let evals: Vec<&[f64]> = spectra.iter().map(|s| &s.evals[..]).collect();
@@ -242,6 +263,7 @@ fn body(a: &Args) -> Result<()> {
     // maps the outputs are, already searched).
     let mut last_p2p: std::collections::HashMap<(usize, usize), Vec<usize>> = Default::default();
     // The latent basis, and the history of Consistent ZoomOut.
+    let mut subsample_out: Option<Vec<Vec<usize>>> = None;
     let (clb, cclb, m_out, history, clb_energy) = if a.zoomout_iters == 0 {
         let l = net::clb(n, &edges, k)?;
         let energy = l.energy(&edges);
@@ -262,7 +284,8 @@ fn body(a: &Args) -> Result<()> {
         } else {
             None
         };
-        let opt = ZoomOptions { iters: a.zoomout_iters, step: a.step, cclb_ratio: a.cclb_ratio, subsample, isometric: !a.no_isometric };
+        subsample_out = subsample.clone();
+        let opt = ZoomOptions { iters: a.zoomout_iters, step: a.step, cclb_ratio: a.cclb_ratio, subsample, isometric: !a.no_isometric, icsm };
         let z = net::consistent_zoomout(&refs, &edges, k, &opt, &mut |it, m| prog.update(&format!("Consistent ZoomOut iteration {it}, size {m}")))?;
         let energy = z.history.last().map_or(0.0, |h| h.clb_energy);
         for (e, p) in z.edges.iter().zip(z.p2p) {
@@ -337,6 +360,8 @@ fn body(a: &Args) -> Result<()> {
         clb_energy,
         input_cycles: CycleStats { count: in_cycles, mean: in_cyc_mean, max: in_cyc_max },
         output_cycles: CycleStats { count: cnt, mean: if cnt > 0 { sum / cnt as f64 } else { 0.0 }, max },
+        weights: a.weights.clone(),
+        icsm: icsm_report,
         zoomout: history,
         edges: changes,
     };
@@ -369,6 +394,13 @@ fn body(a: &Args) -> Result<()> {
         }
         o.add_bytes(Some(&out("cclb.npz".into())), cz.to_bytes()?)?;
         o.add_bytes(Some(&out("csd.npz".into())), sz.to_bytes()?)?;
+        if let Some(sub) = &subsample_out {
+            let s = sub[0].len();
+            if sub.iter().all(|v| v.len() == s) {
+                let flat: Vec<usize> = sub.iter().flatten().copied().collect();
+                o.add_bytes(Some(&out("subsample.npy".into())), fmcore::io::npy::npy_i64(&[n, s], &flat.iter().map(|&v| v as i64).collect::<Vec<_>>()))?;
+            }
+        }
         o.add_json(Some(&out("report.json".into())), &report)
     })
 }
@@ -421,6 +453,10 @@ struct Report {
     clb_energy: f64,
     input_cycles: CycleStats,
     output_cycles: CycleStats,
+    weights: String,
+    /// --weights icsm without Consistent ZoomOut: the cycles, costs, LP solution, weights.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    icsm: Option<fmcore::collection::icsm::Icsm>,
     zoomout: Vec<net::ZoomIteration>,
     edges: Vec<EdgeChange>,
 }
