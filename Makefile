@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network bench-ch3 clean
+.PHONY: collection all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network bench-ch3 clean
 
 all: build
 
@@ -67,3 +67,8 @@ clean:
 
 # `make bench DATASET=...` (pattern rules over ../shared/data pair lists)
 include bench.mk
+
+# A collection run: every mesh of DIR to every ordered pair's map and the network (OUT/network),
+# as file targets (resumes; `make -j2 collection ...`). Same DAG: workflows/collection.smk.
+collection:
+	@$(MAKE) --no-print-directory -f workflows/collection.mk DIR="$(DIR)" OUT="$(OUT)" collection

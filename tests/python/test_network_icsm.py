@@ -12,7 +12,7 @@ i = b-1, j = a-1, turned into C_ij at K = 30 on both sides.
   interior point): our x and objective equal (1e-9 relative), and pyFM's set_weights("icsm")
   weights equal ours (1e-9).
 - the notebook run: FMN(K = 30).compute_CCLB(m = 20) with ICSM weights: CCLB eigenvalues equal
-  (1e-6 relative); zoomout_refine(nit = 10, step = 5, subsample = 3000, isometric, icsm,
+  (1e-6 relative); zoomout_refine(nit = 2 here, 10 in scripts/bench_network.py, step = 5, subsample = 3000, isometric, icsm,
   cclb_ratio = 0.9) fed our farthest point samples (fm-network's subsample.npy): the final point
   maps agree on >= 95 % of vertices, and every iteration's ICSM weights agree (1e-6).
 """
@@ -30,6 +30,9 @@ from conftest import SHARED, run, tool
 
 CAMEL = SHARED / "pyfm-examples" / "camel_gallop"
 K, M_CCLB, NIT, STEP, SUB = 30, 20, 10, 5, 3000
+# The notebook's nit = 10 takes pyFM ~5 min here: the test runs its first 2 iterations (one on
+# the subsample, the last on all vertices); `make bench-network` runs all 10 and checks the same.
+NIT_TEST = 2
 
 
 @pytest.fixture(scope="module")
@@ -153,7 +156,7 @@ def test_icsm_weights_and_cclb_match_pyfm(camel):
 
 def test_consistent_zoomout_icsm_matches_pyfm_notebook(camel):
     out = camel.dir / "czo"
-    t_ours = run_net(camel, out, "--zoomout-iters", NIT, "--step", STEP, "--subsample", SUB, "--pairs", "edges")
+    t_ours = run_net(camel, out, "--zoomout-iters", NIT_TEST, "--step", STEP, "--subsample", SUB, "--pairs", "edges")
     rep = json.loads((out / "report.json").read_text())
     sub = np.load(out / "subsample.npy")
     assert sub.shape == (10, SUB)
@@ -164,13 +167,13 @@ def test_consistent_zoomout_icsm_matches_pyfm_notebook(camel):
     f.set_weights = lambda *a, **kw: (orig_w(*a, **kw), wts.append(f.weights.copy()))[0]
     t0 = time.perf_counter()
     f.compute_CCLB(M_CCLB, verbose=False)
-    f.zoomout_refine(nit=NIT, step=STEP, subsample=sub, isometric=True, weight_type="icsm", cclb_ratio=0.9)
+    f.zoomout_refine(nit=NIT_TEST, step=STEP, subsample=sub, isometric=True, weight_type="icsm", cclb_ratio=0.9)
     t_pyfm = time.perf_counter() - t0
     edges = [(e["i"], e["j"]) for e in rep["edges"]]
-    assert len(wts) == NIT + 1 and len(rep["zoomout"]) == NIT
+    assert len(wts) == NIT_TEST + 1 and len(rep["zoomout"]) == NIT_TEST
     for it, h in enumerate(rep["zoomout"]):
         ref = np.array([wts[it + 1][i, j] for i, j in edges])
         assert np.abs(np.array(h["weights"]) - ref).max() <= 1e-6, (it, np.abs(np.array(h["weights"]) - ref).max())
     agree = [np.mean(np.load(out / f"p2p_{i}_{j}.npy") == kept[-1][(i, j)]) for i, j in edges]
-    print(f"\ncamel_gallop Consistent ZoomOut (icsm) {K}->{K + NIT * STEP}, 10 shapes, 30 edges: fm-network {t_ours:.2f} s, pyFM {t_pyfm:.2f} s; p2p agreement min {min(agree):.4f} mean {np.mean(agree):.4f}")
+    print(f"\ncamel_gallop Consistent ZoomOut (icsm) {K}->{K + NIT_TEST * STEP}, 10 shapes, 30 edges: fm-network {t_ours:.2f} s, pyFM {t_pyfm:.2f} s; p2p agreement min {min(agree):.4f} mean {np.mean(agree):.4f}")
     assert min(agree) >= 0.95, agree
