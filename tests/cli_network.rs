@@ -237,4 +237,20 @@ fn bad_networks_fail_with_one_line_and_write_nothing() {
     assert_eq!(code, 0, "{err}");
     let files = std::fs::read_dir(&out).unwrap().count();
     assert_eq!(files, 12 * 2 + 3);
+    // --weights icsm: a 4-cycle has no 3-cycle to weigh the edges by; weights given in the
+    // edge list and computed ones exclude each other.
+    std::fs::write(d.join("w.txt"), "0 1 c.npy 2\n1 2 c.npy\n2 0 c.npy\n2 3 c.npy\n").unwrap();
+    for (edges, code_want, needle) in [("ok.txt", 1, "ok.txt: --weights icsm needs 3-cycles"), ("w.txt", 2, "edge 0 1 has a weight, and --weights icsm computes them")] {
+        for extra in [&[][..], &["--zoomout-iters", "1"][..]] {
+            let out = d.p(&format!("out_icsm_{edges}"));
+            let (sh, ed) = (d.p("shapes.txt"), d.p(edges));
+            let mut args = vec!["--shapes", &sh, "--edges", &ed, "-k", "10", "--weights", "icsm", "-o", &out];
+            args.extend_from_slice(extra);
+            let (code, err) = run(&args);
+            assert_eq!(code, code_want, "{edges} {extra:?}: {err}");
+            assert_one_line_error(&err, "fm-network");
+            assert!(err.contains(needle), "{edges}: {err}");
+            assert!(!Path::new(&out).exists());
+        }
+    }
 }

@@ -31,18 +31,22 @@ With --zoomout-iters N: Consistent ZoomOut (pyFM zoomout_refine) from K to K + N
 the current size, CCLB at floor(ratio size), p2p on every edge from it, C_ij at size + S (on FPS \
 subsamples when --subsample, all vertices at the last iteration). Then p2p_i_j for every pair from \
 the last CCLB and C_i_j = Phi_j^T M_j Phi_i[p2p_i_j] at the final size.\n\
-The graph must be connected (the components are named otherwise). Edge weights: 1, or the 4th \
-column of EDGES.txt.",
+The graph must be connected (the components are named otherwise). Edge weights (--weights): \
+adjacency = 1, or the 4th column of EDGES.txt; icsm = pyFM's ICSM: 3-cycle costs max ||C_ij C_jk C_ki - I||_F, \
+the linear program min sum_e x_e / (cost of e's cycles) s.t. sum over each cycle >= its cost, x >= 0, \
+w = exp(-(x / median x)^2 / 2); recomputed at every Consistent ZoomOut iteration.",
     after_help = "Examples:\n  \
 fm-network --shapes shapes.txt --edges edges.txt -k 30 -o net/\n  \
-fm-network --shapes shapes.txt --edges edges.txt -k 20 --zoomout-iters 10 --step 5 --subsample 3000 -o net/\n\n\
+fm-network --shapes shapes.txt --edges edges.txt -k 30 --cclb 20 --weights icsm -o net/\n  \
+fm-network --shapes shapes.txt --edges edges.txt -k 30 --weights icsm --zoomout-iters 10 --step 5 --subsample 3000 -o net/\n\n\
 SHAPES.txt: one fm-eigs spectrum a line (shape i = line i, from 0; `#` comments; relative paths from \
 the list's folder). EDGES.txt: lines `i j FILE [WEIGHT]`, FILE a C_ij .npy/text (2-D) or a point map \
 p2p_ij (1-D .npy or one integer a line, n_j entries), paths relative to the edge list's folder.\n\
 OUTDIR (created): C_i_j.npy (K x K, or the final size) and p2p_i_j.npy ((n_j,) int64) for every \
 ordered pair i != j (--pairs edges: only the edges); cclb.npz: `cclb` (N, K, M), `evals` (M,), \
 `clb` (N, K, K) (the last iteration's with --zoomout-iters); csd.npz: `area`, `conformal` (N, M, M) \
-characteristic shape differences; report.json: sizes, CLB energy, 3-cycle errors of the input edges \
+characteristic shape differences; subsample.npy ((N, S) int64, with --subsample): the farthest point \
+samples; report.json: sizes, CLB energy, 3-cycle errors of the input edges \
 and of the output maps, per-edge changes, the Consistent ZoomOut iterations. All or nothing: on an \
 error no output is written."
 )]
