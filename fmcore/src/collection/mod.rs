@@ -33,6 +33,7 @@
 //!   pyFM 1.3.1's `FMN`.
 
 pub mod icsm;
+pub mod lowrank;
 pub mod network;
 pub mod shape_difference;
 pub mod shape_from_operators;

@@ -84,6 +84,14 @@ struct Args {
     /// from a linear program; recomputed at every Consistent ZoomOut iteration).
     #[arg(long, default_value = "adjacency", value_parser = ["adjacency", "icsm"], value_name = "KIND")]
     weights: String,
+    /// Repair the network by convex low-rank recovery instead of the latent basis (course eq.
+    /// 5.4): min ||L||_* + lambda sum_edges w ||L_ji - C_ij||_F with L_ii = I, by ADMM; the
+    /// maps for every pair are the blocks of L, the point maps their nearest neighbours.
+    #[arg(long, conflicts_with = "zoomout_iters")]
+    lowrank: bool,
+    /// --lowrank: weight of the data term (default 1/sqrt(N)).
+    #[arg(long, value_name = "LAMBDA", requires = "lowrank")]
+    lowrank_lambda: Option<f64>,
     /// Which maps to write: all ordered pairs, or only the edges.
     #[arg(long, default_value = "all", value_parser = ["all", "edges"], value_name = "WHICH")]
     pairs: String,
@@ -268,9 +276,26 @@ fn body(a: &Args) -> Result<()> {
     let mut last_p2p: std::collections::HashMap<(usize, usize), Vec<usize>> = Default::default();
     // The latent basis, and the history of Consistent ZoomOut.
     let mut subsample_out: Option<Vec<Vec<usize>>> = None;
+    let mut low = None;
+    if a.lowrank {
+        if let Some(l) = a.lowrank_lambda {
+            if !(l.is_finite() && l > 0.0) {
+                return Err(FmError::usage("--lowrank-lambda must be a positive number"));
+            }
+        }
+        let opt = fmcore::collection::lowrank::LowRankOptions { lambda: a.lowrank_lambda, ..Default::default() };
+        prog.update("low-rank recovery");
+        let z = fmcore::collection::lowrank::lowrank(n, &edges, k, &opt).map_err(|e| e.context(&a.edges))?;
+        low = Some(z);
+    }
+    // With --lowrank the latent basis (cclb.npz, csd.npz) is that of the repaired network.
+    let repaired: Option<Vec<Edge>> = low.as_ref().map(|z| {
+        (0..n).flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| Edge { i, j, c: z.map(i, j), w: 1.0 }).collect()
+    });
     let (clb, cclb, m_out, history, clb_energy) = if a.zoomout_iters == 0 {
-        let l = net::clb(n, &edges, k)?;
-        let energy = l.energy(&edges);
+        let edges = repaired.as_deref().unwrap_or(&edges);
+        let l = net::clb(n, edges, k)?;
+        let energy = l.energy(edges);
         let mc = a.cclb.unwrap_or(k);
         if mc > k {
             return Err(FmError::usage(format!("--cclb {mc} is larger than -k {k}")));
@@ -304,6 +329,12 @@ fn body(a: &Args) -> Result<()> {
     let mut maps: std::collections::BTreeMap<(usize, usize), (Mat<f64>, Vec<usize>)> = Default::default();
     for (x, &(i, j)) in pairs.iter().enumerate() {
         prog.update(&format!("maps {}/{}", x + 1, pairs.len()));
+        if let Some(z) = &low {
+            let c = z.map(i, j);
+            let p = fmcore::fmap::convert::fmap_to_p2p(c.as_ref(), spectra[i].evecs.as_ref().subcols(0, k), spectra[j].evecs.as_ref().subcols(0, k), false)?;
+            maps.insert((i, j), (c, p));
+            continue;
+        }
         let p = match last_p2p.remove(&(i, j)) {
             Some(p) => p,
             None => net::latent_p2p(embs[i].as_ref(), embs[j].as_ref()),
@@ -366,6 +397,7 @@ fn body(a: &Args) -> Result<()> {
         output_cycles: CycleStats { count: cnt, mean: if cnt > 0 { sum / cnt as f64 } else { 0.0 }, max },
         weights: a.weights.clone(),
         icsm: icsm_report,
+        lowrank: low.as_ref().map(|z| LowRankReport { lambda: z.lambda, iters: z.iters, residual: z.residual, nuclear_norm: z.nuclear, rank: z.rank }),
         zoomout: history,
         edges: changes,
     };
@@ -461,6 +493,18 @@ struct Report {
     /// --weights icsm without Consistent ZoomOut: the cycles, costs, LP solution, weights.
     #[serde(skip_serializing_if = "Option::is_none")]
     icsm: Option<fmcore::collection::icsm::Icsm>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    lowrank: Option<LowRankReport>,
     zoomout: Vec<net::ZoomIteration>,
     edges: Vec<EdgeChange>,
+}
+
+#[derive(serde::Serialize)]
+struct LowRankReport {
+    lambda: f64,
+    iters: usize,
+    /// ||D - L - E||_F / ||D||_F on the edges and the diagonal at the end.
+    residual: f64,
+    nuclear_norm: f64,
+    rank: usize,
 }
