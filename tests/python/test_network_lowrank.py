@@ -4,19 +4,21 @@ basis (default) and --lowrank (convex low-rank recovery, course eq. 5.4).
 10 FAUST_r shapes (tr_reg_000..009), spectra by fm-eigs (k = 20), every ordered pair (90 edges)
 a functional map C_ij (K = 10) fitted by least squares to the ground-truth correspondences
 (.vts); 30 % of the edges (27, fixed) fitted to the left-right symmetric ground truth
-(.sym.vts) instead: flipped maps. Point maps of the input: nearest neighbours of C_ij (fm-p2p).
+(.sym.vts) instead: flipped maps. Point maps of the input: nearest neighbours of C_ij.
 Error: mean geodesic distance (Dijkstra on the edge graph) on shape i between the map's image
 and the true one, over 300 template points per pair, divided by sqrt(area).
 
 - both repairs: mean error over the 90 pairs at most half the input's, and on the flipped
   edges at most half the input's flipped-edge error.
 """
+import functools
 import json
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from conftest import SHARED, run, tool
 
@@ -28,6 +30,7 @@ PAIRS = [(i, j) for i in range(N) for j in range(N) if i != j]
 FLIPPED = set(PAIRS[::10] + PAIRS[3::10] + PAIRS[7::10])  # 27 of 90
 
 
+@functools.lru_cache(maxsize=None)
 def vts(name, sym=False):
     return np.loadtxt(FR / "corres" / f"{name}{'.sym' if sym else ''}.vts", dtype=np.int64) - 1
 
@@ -58,7 +61,8 @@ def net(tmp_path_factory):
         c = np.linalg.lstsq(z[j]["evecs"][vb, :K], z[i]["evecs"][va, :K], rcond=None)[0]
         np.save(d / f"C_{i}_{j}.npy", c)
         lines.append(f"{i} {j} C_{i}_{j}.npy\n")
-        run([tool("fm-p2p"), str(specs[i]), str(specs[j]), str(d / f"C_{i}_{j}.npy"), "-o", str(d / f"in_{i}_{j}.npy")])
+        # Input point map: for each vertex of j the nearest of Phi_i C_ij^T (pyFM's FM_to_p2p).
+        np.save(d / f"in_{i}_{j}.npy", cKDTree(z[i]["evecs"][:, :K] @ c.T).query(z[j]["evecs"][:, :K])[1])
     (d / "edges.txt").write_text("".join(lines))
     sel = np.linspace(0, 4999, 300).astype(int)
     geo = {}
