@@ -57,7 +57,10 @@ bench-shapediff: build venv
 	$(PY) scripts/bench_shapediff.py
 
 bench-network: build venv
-	$(PY) scripts/bench_network.py --shapes 10
+	mkdir -p bench/results
+	$(PY) scripts/bench_network.py --shapes 10 --out bench/results/network_faust10.json
+	$(PY) scripts/bench_network.py --shapes 20 --out bench/results/network_faust20.json
+	$(PY) scripts/bench_network.py --camel --out bench/results/network_camel.json
 
 bench-ch3: build venv
 	$(PY) scripts/bench_ch3.py
