@@ -253,4 +253,18 @@ fn bad_networks_fail_with_one_line_and_write_nothing() {
             assert!(!Path::new(&out).exists());
         }
     }
+    // --lowrank: a bad lambda, and no Consistent ZoomOut with it; a valid run writes every pair.
+    for (extra, needle) in [(&["--lowrank", "--lowrank-lambda", "0"][..], "--lowrank-lambda must be a positive number"), (&["--lowrank", "--zoomout-iters", "2"][..], "cannot be used with")] {
+        let (sh, ed, out) = (d.p("shapes.txt"), d.p("ok.txt"), d.p("out_lowrank_bad"));
+        let mut args = vec!["--shapes", &sh, "--edges", &ed, "-k", "10", "-o", &out];
+        args.extend_from_slice(extra);
+        let (code, err) = run(&args);
+        assert_eq!(code, 2, "{extra:?}: {err}");
+        assert!(err.contains(needle), "{err}");
+        assert!(!Path::new(&out).exists());
+    }
+    let out = d.p("out_lowrank");
+    let (code, err) = run(&["--shapes", &d.p("shapes.txt"), "--edges", &d.p("ok.txt"), "-k", "10", "--lowrank", "-o", &out]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 12 * 2 + 3);
 }
