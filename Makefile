@@ -58,9 +58,9 @@ bench-shapediff: build venv
 
 bench-network: build venv
 	mkdir -p bench/results
-	$(PY) scripts/bench_network.py --shapes 10 --out bench/results/network_faust10.json
-	$(PY) scripts/bench_network.py --shapes 20 --out bench/results/network_faust20.json
-	$(PY) scripts/bench_network.py --camel --out bench/results/network_camel.json
+	$(PY) scripts/bench_network.py --shapes 10 --out bench/results/$$(date +%F)-bench-network-faust10.json
+	$(PY) scripts/bench_network.py --shapes 20 --out bench/results/$$(date +%F)-bench-network-faust20.json
+	$(PY) scripts/bench_network.py --camel --out bench/results/$$(date +%F)-bench-network-camel.json
 
 bench-ch3: build venv
 	$(PY) scripts/bench_ch3.py
