@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The stages of a collection run, shared by workflows/collection.mk (make) and
 # workflows/collection.smk (Snakemake) so that both run exactly the same commands:
-#   collection.sh shape MESH OUTDIR NAME   per-shape: fm-laplace, fm-eigs, fm-descriptors (3 files)
-#   collection.sh laplace|eigs|wks ...     one per-shape stage (the file targets of the DAG)
+#   collection.sh laplace MESH L.npz       per shape: fm-laplace
+#   collection.sh eigs L.npz S.npz         per shape: fm-eigs
+#   collection.sh wks S.npz WKS.npy        per shape: fm-descriptors (WKS)
 #   collection.sh pair OUTDIR A B NPAIRS   per ordered pair: fm-solve | fm-zoomout
 #   collection.sh network OUTDIR NAME...   fm-network over every pair's map
 # Parameters from the environment (defaults for small, quick runs):
