@@ -4,7 +4,7 @@ BIN := target/release
 PY := .venv/bin/python
 SHARED ?= ../shared/data
 
-.PHONY: all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network bench-ch3 bench-accuracy bench-partial clean
+.PHONY: collection all build install venv demo test test-rust test-python fuzz bench bench-eigs bench-solve bench-refine bench-pmf bench-transfer bench-laplace bench-shapediff bench-network bench-ch3 bench-accuracy bench-partial clean
 
 all: build
 
@@ -63,7 +63,10 @@ bench-shapediff: build venv
 	$(PY) scripts/bench_shapediff.py
 
 bench-network: build venv
-	$(PY) scripts/bench_network.py --shapes 10
+	mkdir -p bench/results
+	$(PY) scripts/bench_network.py --shapes 10 --out bench/results/$$(date +%F)-bench-network-faust10.json
+	$(PY) scripts/bench_network.py --shapes 20 --out bench/results/$$(date +%F)-bench-network-faust20.json
+	$(PY) scripts/bench_network.py --camel --out bench/results/$$(date +%F)-bench-network-camel.json
 
 bench-ch3: build venv
 	$(PY) scripts/bench_ch3.py
@@ -76,3 +79,8 @@ clean:
 
 # `make bench DATASET=...` (pattern rules over ../shared/data pair lists)
 include bench.mk
+
+# A collection run: every mesh of DIR to every ordered pair's map and the network (OUT/network),
+# as file targets (resumes; `make -j2 collection ...`). Same DAG: workflows/collection.smk.
+collection:
+	@$(MAKE) --no-print-directory -f workflows/collection.mk DIR="$(DIR)" OUT="$(OUT)" collection

@@ -32,7 +32,9 @@
 //!   pair, characteristic shape differences, and Consistent ZoomOut (Huang et al. 2020), as
 //!   pyFM 1.3.1's `FMN`.
 
+pub mod icsm;
 pub mod learning;
+pub mod lowrank;
 pub mod network;
 pub mod shape_difference;
 pub mod shape_from_operators;

@@ -31,18 +31,22 @@ With --zoomout-iters N: Consistent ZoomOut (pyFM zoomout_refine) from K to K + N
 the current size, CCLB at floor(ratio size), p2p on every edge from it, C_ij at size + S (on FPS \
 subsamples when --subsample, all vertices at the last iteration). Then p2p_i_j for every pair from \
 the last CCLB and C_i_j = Phi_j^T M_j Phi_i[p2p_i_j] at the final size.\n\
-The graph must be connected (the components are named otherwise). Edge weights: 1, or the 4th \
-column of EDGES.txt.",
+The graph must be connected (the components are named otherwise). Edge weights (--weights): \
+adjacency = 1, or the 4th column of EDGES.txt; icsm = pyFM's ICSM: 3-cycle costs max ||C_ij C_jk C_ki - I||_F, \
+the linear program min sum_e x_e / (cost of e's cycles) s.t. sum over each cycle >= its cost, x >= 0, \
+w = exp(-(x / median x)^2 / 2); recomputed at every Consistent ZoomOut iteration.",
     after_help = "Examples:\n  \
 fm-network --shapes shapes.txt --edges edges.txt -k 30 -o net/\n  \
-fm-network --shapes shapes.txt --edges edges.txt -k 20 --zoomout-iters 10 --step 5 --subsample 3000 -o net/\n\n\
+fm-network --shapes shapes.txt --edges edges.txt -k 30 --cclb 20 --weights icsm -o net/\n  \
+fm-network --shapes shapes.txt --edges edges.txt -k 30 --weights icsm --zoomout-iters 10 --step 5 --subsample 3000 -o net/\n\n\
 SHAPES.txt: one fm-eigs spectrum a line (shape i = line i, from 0; `#` comments; relative paths from \
 the list's folder). EDGES.txt: lines `i j FILE [WEIGHT]`, FILE a C_ij .npy/text (2-D) or a point map \
 p2p_ij (1-D .npy or one integer a line, n_j entries), paths relative to the edge list's folder.\n\
 OUTDIR (created): C_i_j.npy (K x K, or the final size) and p2p_i_j.npy ((n_j,) int64) for every \
 ordered pair i != j (--pairs edges: only the edges); cclb.npz: `cclb` (N, K, M), `evals` (M,), \
 `clb` (N, K, K) (the last iteration's with --zoomout-iters); csd.npz: `area`, `conformal` (N, M, M) \
-characteristic shape differences; report.json: sizes, CLB energy, 3-cycle errors of the input edges \
+characteristic shape differences; subsample.npy ((N, S) int64, with --subsample): the farthest point \
+samples; report.json: sizes, CLB energy, 3-cycle errors of the input edges \
 and of the output maps, per-edge changes, the Consistent ZoomOut iterations. All or nothing: on an \
 error no output is written."
 )]
@@ -75,6 +79,19 @@ struct Args {
     /// Consistent ZoomOut: keep both maps of opposite edges (pyFM isometric=False).
     #[arg(long)]
     no_isometric: bool,
+    /// Edge weights: `adjacency` (1, or the 4th column of EDGES.txt) or `icsm` (pyFM's
+    /// weight_type="icsm": exp(-x^2/2) of each edge's share x of the 3-cycle inconsistency,
+    /// from a linear program; recomputed at every Consistent ZoomOut iteration).
+    #[arg(long, default_value = "adjacency", value_parser = ["adjacency", "icsm"], value_name = "KIND")]
+    weights: String,
+    /// Repair the network by convex low-rank recovery instead of the latent basis (course eq.
+    /// 5.4): min ||L||_* + lambda sum_edges w ||L_ji - C_ij||_F with L_ii = I, by ADMM; the
+    /// maps for every pair are the blocks of L, the point maps their nearest neighbours.
+    #[arg(long, conflicts_with = "zoomout_iters")]
+    lowrank: bool,
+    /// --lowrank: weight of the data term (default 1/sqrt(N)).
+    #[arg(long, value_name = "LAMBDA", requires = "lowrank")]
+    lowrank_lambda: Option<f64>,
     /// Which maps to write: all ordered pairs, or only the edges.
     #[arg(long, default_value = "all", value_parser = ["all", "edges"], value_name = "WHICH")]
     pairs: String,
@@ -203,6 +220,12 @@ fn body(a: &Args) -> Result<()> {
     let k = a.k.unwrap_or_else(|| {
         in_edges.iter().filter_map(|e| if let EdgeMap::F(c) = &e.map { Some(c.nrows().min(c.ncols())) } else { None }).min().unwrap_or(30.min(kmin_spec))
     });
+    let icsm = a.weights == "icsm";
+    if icsm {
+        if let Some(e) = in_edges.iter().find(|e| e.w != 1.0) {
+            return Err(FmError::usage(format!("{}: edge {} {} has a weight, and --weights icsm computes them (drop one)", a.edges, e.i, e.j)));
+        }
+    }
     let k_final = k + a.zoomout_iters * a.step;
     for (i, s) in spectra.iter().enumerate() {
         if s.k() < k_final {
@@ -228,6 +251,16 @@ fn body(a: &Args) -> Result<()> {
     }
     net::check(n, &edges, k).map_err(|e| e.context(&a.edges))?;
     let (in_cyc_mean, in_cyc_max, in_cycles) = net::edge_cycle_errors(n, &edges, k);
+    let mut icsm_report = None;
+    if icsm && a.zoomout_iters == 0 {
+        let r = fmcore::collection::icsm::icsm_weights(n, &edges, k).map_err(|e| e.context(&a.edges))?;
+        for (e, &w) in edges.iter_mut().zip(&r.weights) {
+            e.w = w;
+        }
+        icsm_report = Some(r);
+    } else if icsm && net::components(n, &edges).len() == 1 && fmcore::collection::icsm::three_cycles(n, &edges).is_empty() {
+        return Err(FmError::input(format!("{}: --weights icsm needs 3-cycles i -> j -> k -> i among the edges, and there are none", a.edges)));
+    }
 
     let prog = Progress::new(TOOL, a.common.quiet);
     let evals: Vec<&[f64]> = spectra.iter().map(|s| &s.evals[..]).collect();
@@ -242,9 +275,27 @@ fn body(a: &Args) -> Result<()> {
     // maps the outputs are, already searched).
     let mut last_p2p: std::collections::HashMap<(usize, usize), Vec<usize>> = Default::default();
     // The latent basis, and the history of Consistent ZoomOut.
+    let mut subsample_out: Option<Vec<Vec<usize>>> = None;
+    let mut low = None;
+    if a.lowrank {
+        if let Some(l) = a.lowrank_lambda {
+            if !(l.is_finite() && l > 0.0) {
+                return Err(FmError::usage("--lowrank-lambda must be a positive number"));
+            }
+        }
+        let opt = fmcore::collection::lowrank::LowRankOptions { lambda: a.lowrank_lambda, ..Default::default() };
+        prog.update("low-rank recovery");
+        let z = fmcore::collection::lowrank::lowrank(n, &edges, k, &opt).map_err(|e| e.context(&a.edges))?;
+        low = Some(z);
+    }
+    // With --lowrank the latent basis (cclb.npz, csd.npz) is that of the repaired network.
+    let repaired: Option<Vec<Edge>> = low.as_ref().map(|z| {
+        (0..n).flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| Edge { i, j, c: z.map(i, j), w: 1.0 }).collect()
+    });
     let (clb, cclb, m_out, history, clb_energy) = if a.zoomout_iters == 0 {
-        let l = net::clb(n, &edges, k)?;
-        let energy = l.energy(&edges);
+        let edges = repaired.as_deref().unwrap_or(&edges);
+        let l = net::clb(n, edges, k)?;
+        let energy = l.energy(edges);
         let mc = a.cclb.unwrap_or(k);
         if mc > k {
             return Err(FmError::usage(format!("--cclb {mc} is larger than -k {k}")));
@@ -262,7 +313,8 @@ fn body(a: &Args) -> Result<()> {
         } else {
             None
         };
-        let opt = ZoomOptions { iters: a.zoomout_iters, step: a.step, cclb_ratio: a.cclb_ratio, subsample, isometric: !a.no_isometric };
+        subsample_out = subsample.clone();
+        let opt = ZoomOptions { iters: a.zoomout_iters, step: a.step, cclb_ratio: a.cclb_ratio, subsample, isometric: !a.no_isometric, icsm };
         let z = net::consistent_zoomout(&refs, &edges, k, &opt, &mut |it, m| prog.update(&format!("Consistent ZoomOut iteration {it}, size {m}")))?;
         let energy = z.history.last().map_or(0.0, |h| h.clb_energy);
         for (e, p) in z.edges.iter().zip(z.p2p) {
@@ -277,6 +329,12 @@ fn body(a: &Args) -> Result<()> {
     let mut maps: std::collections::BTreeMap<(usize, usize), (Mat<f64>, Vec<usize>)> = Default::default();
     for (x, &(i, j)) in pairs.iter().enumerate() {
         prog.update(&format!("maps {}/{}", x + 1, pairs.len()));
+        if let Some(z) = &low {
+            let c = z.map(i, j);
+            let p = fmcore::fmap::convert::fmap_to_p2p(c.as_ref(), spectra[i].evecs.as_ref().subcols(0, k), spectra[j].evecs.as_ref().subcols(0, k), false)?;
+            maps.insert((i, j), (c, p));
+            continue;
+        }
         let p = match last_p2p.remove(&(i, j)) {
             Some(p) => p,
             None => net::latent_p2p(embs[i].as_ref(), embs[j].as_ref()),
@@ -337,6 +395,9 @@ fn body(a: &Args) -> Result<()> {
         clb_energy,
         input_cycles: CycleStats { count: in_cycles, mean: in_cyc_mean, max: in_cyc_max },
         output_cycles: CycleStats { count: cnt, mean: if cnt > 0 { sum / cnt as f64 } else { 0.0 }, max },
+        weights: a.weights.clone(),
+        icsm: icsm_report,
+        lowrank: low.as_ref().map(|z| LowRankReport { lambda: z.lambda, iters: z.iters, residual: z.residual, nuclear_norm: z.nuclear, rank: z.rank }),
         zoomout: history,
         edges: changes,
     };
@@ -369,6 +430,13 @@ fn body(a: &Args) -> Result<()> {
         }
         o.add_bytes(Some(&out("cclb.npz".into())), cz.to_bytes()?)?;
         o.add_bytes(Some(&out("csd.npz".into())), sz.to_bytes()?)?;
+        if let Some(sub) = &subsample_out {
+            let s = sub[0].len();
+            if sub.iter().all(|v| v.len() == s) {
+                let flat: Vec<usize> = sub.iter().flatten().copied().collect();
+                o.add_bytes(Some(&out("subsample.npy".into())), fmcore::io::npy::npy_i64(&[n, s], &flat.iter().map(|&v| v as i64).collect::<Vec<_>>()))?;
+            }
+        }
         o.add_json(Some(&out("report.json".into())), &report)
     })
 }
@@ -421,6 +489,22 @@ struct Report {
     clb_energy: f64,
     input_cycles: CycleStats,
     output_cycles: CycleStats,
+    weights: String,
+    /// --weights icsm without Consistent ZoomOut: the cycles, costs, LP solution, weights.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    icsm: Option<fmcore::collection::icsm::Icsm>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    lowrank: Option<LowRankReport>,
     zoomout: Vec<net::ZoomIteration>,
     edges: Vec<EdgeChange>,
+}
+
+#[derive(serde::Serialize)]
+struct LowRankReport {
+    lambda: f64,
+    iters: usize,
+    /// ||D - L - E||_F / ||D||_F on the edges and the diagonal at the end.
+    residual: f64,
+    nuclear_norm: f64,
+    rank: usize,
 }
