@@ -71,6 +71,50 @@ pub struct EigsOptions {
     /// (products with W and M and a k x k Gram matrix, about 5 % of the solve at 5k vertices;
     /// NaN when off).
     pub check: bool,
+    /// Krylov, hierarchical subspace iteration, or chosen by size ([`Method`]).
+    pub method: Method,
+    /// Hierarchical method: guard vectors beyond k (0 = automatic: max(k, 16)).
+    pub extra: usize,
+    /// Hierarchical method: stop coarsening at this many vertices (0 = as coarse as the
+    /// subspace allows).
+    pub coarse_size: usize,
+}
+
+/// Which eigensolver runs on problems too large for the dense path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Shift-invert block Krylov-Schur (this module).
+    Krylov,
+    /// Hierarchical subspace iteration ([`super::subspace`]).
+    Hierarchical,
+    /// By size: see [`Method::resolve`].
+    Auto,
+}
+
+/// `auto` uses the hierarchical method from this many vertices on (measured, docs/eigs.md).
+pub const AUTO_HIERARCHICAL_MIN_VERTICES: usize = usize::MAX;
+
+impl Method {
+    /// The method `auto` picks for a problem of n vertices.
+    pub fn resolve(self, n: usize) -> Method {
+        match self {
+            Method::Auto if n >= AUTO_HIERARCHICAL_MIN_VERTICES => Method::Hierarchical,
+            Method::Auto => Method::Krylov,
+            m => m,
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = FmError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "krylov" => Ok(Method::Krylov),
+            "hierarchical" => Ok(Method::Hierarchical),
+            "auto" => Ok(Method::Auto),
+            _ => Err(FmError::usage(format!("unknown method '{s}' (krylov, hierarchical or auto)"))),
+        }
+    }
 }
 
 impl EigsOptions {
@@ -84,6 +128,9 @@ impl EigsOptions {
             seed: 0x5eed_f00d,
             max_restarts: 500,
             check: false,
+            method: Method::Auto,
+            extra: 0,
+            coarse_size: 0,
         }
     }
 }
@@ -117,6 +164,19 @@ pub struct EigsStats {
     pub t_rr: f64,
     pub t_restart: f64,
     pub t_total: f64,
+    /// The method that ran: "dense", "krylov" or "hierarchical".
+    pub method: String,
+    /// Hierarchical: vertices per level, finest first.
+    pub levels: Vec<usize>,
+    /// Hierarchical: subspace iterations per level, finest first.
+    pub level_iters: Vec<usize>,
+    /// Hierarchical: solves of the Krylov solve on the coarsest level.
+    pub solves_coarse: usize,
+    /// Hierarchical: the largest residual of the last finest-level test.
+    pub last_residual: f64,
+    /// Hierarchical: time to build the levels, and of the coarsest solve.
+    pub t_hierarchy: f64,
+    pub t_coarse: f64,
 }
 
 /// The result: `evals` ascending, `evecs` (n x k) with Phi^T M Phi = I.
@@ -360,6 +420,14 @@ fn to_triplets(a: &SparseColMat<usize, f64>, scale: f64, out: &mut Vec<Triplet<u
     }
 }
 
+/// A = W + s M (CSC).
+pub(crate) fn shifted(w: &SparseColMat<usize, f64>, m: &SparseColMat<usize, f64>, shift: f64) -> SparseColMat<usize, f64> {
+    let mut t = Vec::with_capacity(w.val().len() + m.val().len());
+    to_triplets(w, 1.0, &mut t);
+    to_triplets(m, shift, &mut t);
+    SparseColMat::try_new_from_triplets(w.nrows(), w.ncols(), &t).expect("valid triplets")
+}
+
 /// Dense generalized eigensolve for tiny problems: M = L L^T, C = L^-1 W L^-T, phi = L^-T y.
 fn dense_eigs(w: &SparseColMat<usize, f64>, m: &SparseColMat<usize, f64>, k: usize) -> Result<(Vec<f64>, Mat<f64>)> {
     let n = w.nrows();
@@ -484,6 +552,7 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
     let (evals, evecs_a) = if na <= (3 * k).max(200) || mmax + 2 * b > na {
         // Tiny problem: dense.
         stats.dense = true;
+        stats.method = "dense".into();
         let (ev, phi) = dense_eigs(&w, &m_sparse, k)?;
         (ev, phi)
     } else {
@@ -491,35 +560,46 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
         stats.max_basis = mmax;
         // 2. A = W + s M and its Cholesky factor.
         let tf = Instant::now();
-        let mut t = Vec::with_capacity(w.val().len() + m_sparse.val().len());
-        to_triplets(&w, 1.0, &mut t);
-        to_triplets(&m_sparse, shift, &mut t);
-        let a = SparseColMat::try_new_from_triplets(na, na, &t).expect("valid triplets");
+        let a = shifted(&w, &m_sparse, shift);
         progress(&format!("factoring {na} x {na}"));
         let chol = SparseCholesky::factor(&a).map_err(|e| {
             FmError::numeric(format!("W + {shift:.3e} M: {} (is W positive semi-definite?)", e.msg))
         })?;
         stats.nnz_factor = chol.nnz_factor();
         stats.t_factor = tf.elapsed().as_secs_f64();
-        let d: Option<Vec<f64>> = match mass {
-            Mass::Diagonal(dm) => Some(active.iter().map(|&i| dm[i].sqrt()).collect()),
-            Mass::Full(_) => None,
+        let hier = if opts.method.resolve(na) == Method::Hierarchical {
+            super::subspace::hierarchical(&w, &m_sparse, &chol, shift, opts, &mut stats, progress)?
+        } else {
+            None
         };
-        let metric = match d {
-            Some(_) => Metric::Identity,
-            None => Metric::Sparse(&m_sparse),
-        };
-        let ops = Ops { chol: &chol, d: d.as_deref(), m: &m_sparse, metric: &metric };
-        let (theta, mut x) = krylov_schur(&ops, k, b, mmax, opts, &mut stats, progress)?;
-        if let Some(d) = &d {
-            for j in 0..k {
-                for i in 0..na {
-                    x[(i, j)] /= d[i];
+        match hier {
+            Some(r) => {
+                stats.method = "hierarchical".into();
+                r
+            }
+            None => {
+                stats.method = "krylov".into();
+                let d: Option<Vec<f64>> = match mass {
+                    Mass::Diagonal(dm) => Some(active.iter().map(|&i| dm[i].sqrt()).collect()),
+                    Mass::Full(_) => None,
+                };
+                let metric = match d {
+                    Some(_) => Metric::Identity,
+                    None => Metric::Sparse(&m_sparse),
+                };
+                let ops = Ops { chol: &chol, d: d.as_deref(), m: &m_sparse, metric: &metric };
+                let (theta, mut x) = krylov_schur(&ops, k, b, mmax, opts, &mut stats, progress)?;
+                if let Some(d) = &d {
+                    for j in 0..k {
+                        for i in 0..na {
+                            x[(i, j)] /= d[i];
+                        }
+                    }
                 }
+                let ev: Vec<f64> = theta.iter().map(|&t| 1.0 / t - shift).collect();
+                (ev, x)
             }
         }
-        let ev: Vec<f64> = theta.iter().map(|&t| 1.0 / t - shift).collect();
-        (ev, x)
     };
 
     let mut evecs_a = evecs_a;

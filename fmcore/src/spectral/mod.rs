@@ -7,6 +7,8 @@
 pub mod coupled;
 pub mod descriptors;
 pub mod eigs;
+pub mod hierarchy;
 pub mod spectrum;
+pub mod subspace;
 
 pub use spectrum::Spectrum;

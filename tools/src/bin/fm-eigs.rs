@@ -74,6 +74,17 @@ struct Args {
     /// Seed of the random start block.
     #[arg(long, default_value_t = 0x5eed_f00d, hide = true)]
     seed: u64,
+    /// Eigensolver: krylov (shift-invert block Krylov-Schur), hierarchical (subspace iteration
+    /// on nested coarse spaces, finest level on the same Cholesky factor) or auto (by size; see
+    /// docs/eigs.md). Same convergence test and output either way.
+    #[arg(long, default_value = "auto", value_name = "METHOD")]
+    method: String,
+    /// Hierarchical method: guard vectors beyond k (0 = automatic: max(k, 16)).
+    #[arg(long, default_value_t = 0, hide = true)]
+    extra: usize,
+    /// Hierarchical method: stop coarsening at this many vertices (0 = automatic).
+    #[arg(long, default_value_t = 0, hide = true)]
+    coarse_size: usize,
     /// Print solver statistics on stderr (solves, restarts, time per phase).
     #[arg(long)]
     stats: bool,
@@ -98,6 +109,7 @@ fn body(args: &Args) -> Result<()> {
     if args.k == 0 {
         return Err(FmError::usage("-k must be at least 1"));
     }
+    let method: fmcore::spectral::eigs::Method = args.method.parse()?;
     let name = display_name(&args.input);
     let quiet = args.common.quiet;
     let bytes = read_input(&args.input)?;
@@ -148,6 +160,9 @@ fn body(args: &Args) -> Result<()> {
     opts.max_basis = args.max_basis;
     opts.seed = args.seed;
     opts.check = args.check;
+    opts.method = method;
+    opts.extra = args.extra;
+    opts.coarse_size = args.coarse_size;
     let progress = Progress::new(TOOL, quiet);
     let eig = laplacian_eigs(&lap, &opts, &mut |msg| progress.update(msg)).map_err(|e| e.context(name))?;
     progress.done();
