@@ -82,6 +82,13 @@ fn rayleigh_ritz(pb: &Problem, y: MatRef<'_, f64>, x: MatRef<'_, f64>, mut buf: 
     let ka = sym(&gemm_tn(y, buf.as_ref()));
     spmm_dense(buf.as_mut(), Accum::Replace, pb.m, y, 1.0);
     let ma = sym(&gemm_tn(y, buf.as_ref()));
+    // Jacobi scaling: the columns of Y have M-norms from about 1/s (constant functions) down to
+    // 1/(lambda_q + s), and an eigendecomposition of the unscaled Gram matrix would lose
+    // eps (lambda_q / s)^2 of relative accuracy on the small ones (residuals stalled at 5e-9 on
+    // two unit spheres). Y D^-1 has unit columns and a Gram matrix near the identity.
+    let d: Vec<f64> = (0..a).map(|i| ma[(i, i)].max(f64::MIN_POSITIVE).sqrt()).collect();
+    let ma = Mat::from_fn(a, a, |i, j| ma[(i, j)] / (d[i] * d[j]));
+    let ka = Mat::from_fn(a, a, |i, j| ka[(i, j)] / (d[i] * d[j]));
     let evd = ma.self_adjoint_eigen(Side::Lower).map_err(|_| FmError::numeric("hierarchical eigensolver: Gram eigendecomposition failed"))?;
     let (s, u) = (evd.S().column_vector(), evd.U());
     let smax = (0..a).map(|i| s[i]).fold(0.0, f64::max);
@@ -92,7 +99,13 @@ fn rayleigh_ritz(pb: &Problem, y: MatRef<'_, f64>, x: MatRef<'_, f64>, mut buf: 
     let c = sym(&(&(&bt * &ka) * &b));
     let evd = c.self_adjoint_eigen(Side::Lower).map_err(|_| FmError::numeric("hierarchical eigensolver: Rayleigh-Ritz eigendecomposition failed"))?;
     let mu: Vec<f64> = (0..r).map(|i| evd.S().column_vector()[i]).collect();
-    let z = &b * &evd.U().to_owned();
+    let mut z = &b * &evd.U().to_owned();
+    // Back from the scaled columns: Z = D^-1 B V.
+    for j in 0..z.ncols() {
+        for i in 0..a {
+            z[(i, j)] /= d[i];
+        }
+    }
     Ok((mu, z))
 }
 
