@@ -18,7 +18,9 @@ const TOOL: &str = "fm-eigs";
     long_about = "Reads a triangle mesh (OFF, OBJ, PLY; cleaned and assembled exactly like fm-laplace), a point \
 cloud (.xyz/.txt, .npy (n, 3), PLY without faces; fm-laplace's point cloud Laplacian) or an \
 fm-laplace .npz (`-` = stdin, sniffed) and solves W phi = lambda M phi for the k smallest eigenvalues by \
-shift-invert block Krylov-Schur on a sparse Cholesky factor of W + s M (s = 0.01 / area).\n\n\
+shift-invert block Krylov-Schur on a sparse Cholesky factor of W + s M (s = 0.01 / area); \
+--method hierarchical runs a subspace iteration on smoothed-aggregation coarse levels instead (same \
+test, measured slower; auto, the default, picks Krylov).\n\n\
 Output .npz: evals (k,) ascending, evecs (n, k) float64 with Phi^T M Phi = I, mass (n,) the lumped vertex \
 areas, vertices (n,3) and faces (m,3) when known. Vertices with zero mass (isolated) are left out of the \
 problem and get 0 in every eigenvector (warning). Sign convention: the entry of largest |value| of each \
