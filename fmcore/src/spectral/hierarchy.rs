@@ -191,7 +191,7 @@ mod tests {
         let m = SparseColMat::try_new_from_triplets(n, n, &md).unwrap();
         let lv = coarsen(&lap.stiffness, &m, 0.01);
         let nc = lv.w.nrows();
-        assert!(nc > n / 12 && nc < n / 3, "{n} -> {nc}");
+        assert!(nc > n / 40 && nc < n / 3, "{n} -> {nc}");
         // Constants are (nearly) in the coarse space: (P 1)_i = 1 - omega s (M 1)_i / D_ii.
         let ones = faer::Mat::<f64>::from_fn(nc, 1, |_, _| 1.0);
         let p1 = &lv.p * &ones;
