@@ -18,7 +18,9 @@ const TOOL: &str = "fm-eigs";
     long_about = "Reads a triangle mesh (OFF, OBJ, PLY; cleaned and assembled exactly like fm-laplace), a point \
 cloud (.xyz/.txt, .npy (n, 3), PLY without faces; fm-laplace's point cloud Laplacian) or an \
 fm-laplace .npz (`-` = stdin, sniffed) and solves W phi = lambda M phi for the k smallest eigenvalues by \
-shift-invert block Krylov-Schur on a sparse Cholesky factor of W + s M (s = 0.01 / area).\n\n\
+shift-invert block Krylov-Schur on a sparse Cholesky factor of W + s M (s = 0.01 / area); \
+--method hierarchical runs a subspace iteration on smoothed-aggregation coarse levels instead (same \
+test, measured slower; auto, the default, picks Krylov).\n\n\
 Output .npz: evals (k,) ascending, evecs (n, k) float64 with Phi^T M Phi = I, mass (n,) the lumped vertex \
 areas, vertices (n,3) and faces (m,3) when known. Vertices with zero mass (isolated) are left out of the \
 problem and get 0 in every eigenvector (warning). Sign convention: the entry of largest |value| of each \
@@ -74,6 +76,17 @@ struct Args {
     /// Seed of the random start block.
     #[arg(long, default_value_t = 0x5eed_f00d, hide = true)]
     seed: u64,
+    /// Eigensolver: krylov (shift-invert block Krylov-Schur), hierarchical (subspace iteration
+    /// on nested coarse spaces, finest level on the same Cholesky factor) or auto (by size; see
+    /// docs/eigs.md). Same convergence test and output either way.
+    #[arg(long, default_value = "auto", value_name = "METHOD")]
+    method: String,
+    /// Hierarchical method: guard vectors beyond k (0 = automatic: max(k, 16)).
+    #[arg(long, default_value_t = 0, hide = true)]
+    extra: usize,
+    /// Hierarchical method: stop coarsening at this many vertices (0 = automatic).
+    #[arg(long, default_value_t = 0, hide = true)]
+    coarse_size: usize,
     /// Print solver statistics on stderr (solves, restarts, time per phase).
     #[arg(long)]
     stats: bool,
@@ -98,6 +111,7 @@ fn body(args: &Args) -> Result<()> {
     if args.k == 0 {
         return Err(FmError::usage("-k must be at least 1"));
     }
+    let method: fmcore::spectral::eigs::Method = args.method.parse()?;
     let name = display_name(&args.input);
     let quiet = args.common.quiet;
     let bytes = read_input(&args.input)?;
@@ -148,6 +162,9 @@ fn body(args: &Args) -> Result<()> {
     opts.max_basis = args.max_basis;
     opts.seed = args.seed;
     opts.check = args.check;
+    opts.method = method;
+    opts.extra = args.extra;
+    opts.coarse_size = args.coarse_size;
     let progress = Progress::new(TOOL, quiet);
     let eig = laplacian_eigs(&lap, &opts, &mut |msg| progress.update(msg)).map_err(|e| e.context(name))?;
     progress.done();
