@@ -204,6 +204,26 @@ impl Cover {
     }
 }
 
+/// Intrinsic mollification (module docs, step 2) of the edge lengths `len`; `he_edge[3 f + k]`
+/// is the edge of face f's k-th side. Returns the length added to every edge (0 when
+/// `mollify` is 0).
+fn mollify_lengths(len: &mut [f64], he_edge: &[usize], mollify: f64) -> f64 {
+    if !(mollify > 0.0) {
+        return 0.0;
+    }
+    let delta = mollify * len.iter().sum::<f64>() / len.len() as f64;
+    let mut eps: f64 = 0.0;
+    for f in he_edge.chunks_exact(3) {
+        for k in 0..3 {
+            eps = eps.max(len[f[(k + 2) % 3]] - len[f[k]] - len[f[(k + 1) % 3]] + delta);
+        }
+    }
+    for l in len.iter_mut() {
+        *l += eps;
+    }
+    eps
+}
+
 /// Build the mollified tufted cover of a mesh (faces' indices in range, at least one face).
 fn tufted_cover(mesh: &Mesh, mollify: f64, info: &mut RobustInfo) -> Cover {
     let m = mesh.n_faces();
@@ -237,24 +257,7 @@ fn tufted_cover(mesh: &Mesh, mollify: f64, info: &mut RobustInfo) -> Cover {
     info.boundary_edges = edge_faces.iter().filter(|v| v.len() == 1).count();
     info.nonmanifold_edges = edge_faces.iter().filter(|v| v.len() > 2).count();
 
-    // Mollification.
-    if mollify > 0.0 {
-        let mean = len.iter().sum::<f64>() / n_orig as f64;
-        let delta = mollify * mean;
-        let mut eps: f64 = 0.0;
-        for fi in 0..m {
-            for k in 0..3 {
-                let la = len[front_edge[3 * fi + k]];
-                let lb = len[front_edge[3 * fi + (k + 1) % 3]];
-                let lc = len[front_edge[3 * fi + (k + 2) % 3]];
-                eps = eps.max(lc - la - lb + delta);
-            }
-        }
-        for l in len.iter_mut() {
-            *l += eps;
-        }
-        info.mollify_epsilon = eps;
-    }
+    info.mollify_epsilon = mollify_lengths(&mut len, &front_edge, mollify);
 
     // The two sheets: back face m+f has vertices (f0, f2, f1); halfedge 3(m+f)+j. The other
     // sheet's copy of front halfedge 3f+k is 3(m+f)+(2-k).
@@ -438,21 +441,7 @@ fn single_sheet(mesh: &Mesh, mollify: f64, info: &mut RobustInfo) -> std::result
     }
     info.edges = ehe.len();
     info.boundary_edges = faces_of_edge.iter().filter(|&&c| c == 1).count();
-    if mollify > 0.0 {
-        let mean = len.iter().sum::<f64>() / len.len() as f64;
-        let delta = mollify * mean;
-        let mut eps: f64 = 0.0;
-        for fi in 0..m {
-            for k in 0..3 {
-                let (la, lb, lc) = (len[edge[3 * fi + k]], len[edge[3 * fi + (k + 1) % 3]], len[edge[3 * fi + (k + 2) % 3]]);
-                eps = eps.max(lc - la - lb + delta);
-            }
-        }
-        for l in len.iter_mut() {
-            *l += eps;
-        }
-        info.mollify_epsilon = eps;
-    }
+    info.mollify_epsilon = mollify_lengths(&mut len, &edge, mollify);
     Ok(Cover { tail, next, twin, edge, ehe, len })
 }
 

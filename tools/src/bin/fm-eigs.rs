@@ -51,12 +51,13 @@ struct Args {
     /// input carries its own mass.
     #[arg(long, value_name = "KIND")]
     mass: Option<String>,
-    /// Laplacian for a mesh input: cotan (default) or robust (Sharp and Crane 2020's tufted
-    /// intrinsic Delaunay Laplacian, as fm-laplace --laplacian robust). A point cloud input
+    /// Laplacian for a mesh input: cotan (default), robust (Sharp and Crane 2020's tufted
+    /// intrinsic Delaunay Laplacian, as fm-laplace --laplacian robust) or intrinsic-delaunay
+    /// (the same flips on the mesh itself, oriented manifold meshes). A point cloud input
     /// (.xyz/.txt, .npy (n, 3), PLY without faces) has the robust one only.
     #[arg(long, value_name = "KIND")]
     laplacian: Option<String>,
-    /// Relative mollification of --laplacian robust (default 1e-5; 0 = none).
+    /// Relative mollification of --laplacian robust / intrinsic-delaunay (default 1e-5; 0 = none).
     #[arg(long, value_name = "EPS")]
     mollify: Option<f64>,
     /// Point clouds: neighbours per local triangulation (default 30, as fm-laplace).
