@@ -84,7 +84,9 @@ fn mean_error(report: &[u8]) -> f64 {
 /// Measured (2 cores), mean error x100, k = 10 / 20 / 50: LS 9.24 / 5.39 / 4.75, MC 9.18 / 4.99
 /// / 18.91 (fm-mc 0.07 / 0.29 / 1.45 s). The claim does NOT hold here: least squares improves
 /// with k, and the completion beats it at k = 10 and 20 but is far worse at k = 50 (no weights
-/// of a 3 x 4 sweep, mu2 in 1e2..1e4, mu1 in 1e-3..1, fixed this on another landmark set). The
+/// of a 3 x 4 sweep, mu2 in 1e2..1e4, mu1 in 1e-3..1, fixed this on another landmark set; a
+/// wider one, mu1 1e-2..100 and mu2 10..1e5, gives at best a flat 9.13 / 8.78 / 8.99 at mu1 = 10,
+/// mu2 = 1e3, above LS at k = 20 and 50: the nuclear norm pulls C towards rank <= q). The
 /// test asserts what was measured at k = 10, 20 (MC <= LS, MC not growing) and prints k = 50.
 #[test]
 fn faust_six_landmarks_against_least_squares() {
