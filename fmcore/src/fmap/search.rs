@@ -48,6 +48,7 @@ use crate::knn::nearest;
 use crate::shape::mesh::Mesh;
 use crate::shape::Geometry;
 use crate::spectral::Spectrum;
+use rayon::prelude::*;
 use faer::linalg::solvers::Solve;
 use faer::{Mat, MatRef, Side};
 
@@ -249,15 +250,22 @@ pub fn sign_search(s1: &Spectrum, s2: &Spectrum, opts: &SearchOptions, on_candid
     let phi1 = s1.evecs.as_ref().subcols(0, opts.k_search);
     let phi2 = s2.evecs.as_ref().subcols(0, opts.k_search);
     let n_cand = 1usize << (opts.m - 1);
-    let mut candidates = Vec::with_capacity(n_cand);
-    for code in 0..n_cand {
+    let candidate = |code: usize| {
         let signs: Vec<i8> = (0..opts.m).map(|i| if i > 0 && (code >> (i - 1)) & 1 == 1 { -1 } else { 1 }).collect();
         let c0 = Mat::from_fn(opts.m, opts.m, |i, j| if i == j { signs[i] as f64 } else { 0.0 });
         let (c, residual) = sampled_zoomout(c0, phi1s.as_ref(), phi2s.as_ref(), opts.k_search);
         let p = nn_21(c.as_ref(), phi1, phi2);
         let orientation = orientation_agreement(mesh1, mesh2, &p);
-        candidates.push(Candidate { signs, c12: c, orientation, residual });
-        on_candidate(code + 1, n_cand);
+        Candidate { signs, c12: c, orientation, residual }
+    };
+    // The candidates are independent: one per thread at a time, collected in sign-pattern order
+    // (each is computed exactly as alone, so the result does not depend on the thread count).
+    let codes: Vec<usize> = (0..n_cand).collect();
+    let mut candidates = Vec::with_capacity(n_cand);
+    for chunk in codes.chunks(rayon::current_num_threads().max(1)) {
+        let done: Vec<Candidate> = chunk.par_iter().map(|&code| candidate(code)).collect();
+        candidates.extend(done);
+        on_candidate(candidates.len(), n_cand);
     }
     // Best: highest orientation agreement; within 0.02 of the best, the lowest residual.
     let top = candidates.iter().map(|c| c.orientation).fold(f64::NEG_INFINITY, f64::max);
@@ -315,16 +323,30 @@ pub fn select(
     if inits.is_empty() {
         return Err(FmError::usage("no initial map to refine"));
     }
-    let mut index = crate::fmap::refine::zoomout_index(s1, s2, k_final);
     let n = inits.len();
     let mut out = Vec::with_capacity(n);
-    for (i, (label, c0)) in inits.into_iter().enumerate() {
-        let mut r = crate::fmap::refine::zoomout_indexed(c0.as_ref(), s1, s2, k_final, 1, index.take(), &mut |_, _| {})?;
-        let p2p_21 = r.p2p(s1, s2, false)?;
-        let orientation = orientation_agreement(mesh1, mesh2, &p2p_21);
-        index = r.take_index();
-        out.push(Refined { label, c12: r.c12, p2p_21, orientation });
-        on_refined(i + 1, n);
+    // The refinements are independent: side by side, one per thread (each with its own search
+    // index; any index gives the same exact maps), collected in the given order.
+    let width = rayon::current_num_threads().max(1);
+    let mut inits = inits.into_iter();
+    loop {
+        let batch: Vec<(String, Mat<f64>)> = inits.by_ref().take(width).collect();
+        if batch.is_empty() {
+            break;
+        }
+        let done: Vec<Result<Refined>> = batch
+            .into_par_iter()
+            .map(|(label, c0)| {
+                let r = crate::fmap::refine::zoomout(c0.as_ref(), s1, s2, k_final, 1, &mut |_, _| {})?;
+                let p2p_21 = r.p2p(s1, s2, false)?;
+                let orientation = orientation_agreement(mesh1, mesh2, &p2p_21);
+                Ok(Refined { label, c12: r.c12, p2p_21, orientation })
+            })
+            .collect();
+        for r in done {
+            out.push(r?);
+        }
+        on_refined(out.len(), n);
     }
     // Stable: on a tie the earlier initial map wins.
     out.sort_by(|a, b| b.orientation.total_cmp(&a.orientation));
