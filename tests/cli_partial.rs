@@ -29,12 +29,7 @@ fn faust_dir() -> PathBuf {
 /// Returns the part and, for each of its vertices, the original index.
 fn cut_by_plane(m: &Mesh, t: f64) -> (Mesh, Vec<usize>) {
     let kept: Vec<usize> = (0..m.n_vertices()).filter(|&i| m.vertices[i][1] > t).collect();
-    let mut new = vec![usize::MAX; m.n_vertices()];
-    for (j, &i) in kept.iter().enumerate() {
-        new[i] = j;
-    }
-    let faces = m.faces.iter().filter(|f| f.iter().all(|&v| new[v] != usize::MAX)).map(|f| f.map(|v| new[v])).collect();
-    (Mesh::new(kept.iter().map(|&i| m.vertices[i]).collect(), faces), kept)
+    (m.submesh(&kept), kept)
 }
 
 fn area(m: &Mesh) -> f64 {
@@ -115,13 +110,8 @@ fn bad_input_is_one_line_and_writes_nothing() {
     let d = tmpdir("bad");
     // A grid (the "full" shape) and its left 60 % (the "part").
     let full = common::grid_mesh(12, 12, |i, j| [i as f64 / 11.0, j as f64 / 11.0, 0.0]);
-    let (part, _) = {
-        let kept: Vec<usize> = (0..full.n_vertices()).filter(|&i| full.vertices[i][0] < 0.6).collect();
-        let mut new = vec![usize::MAX; full.n_vertices()];
-        kept.iter().enumerate().for_each(|(j, &i)| new[i] = j);
-        let faces = full.faces.iter().filter(|f| f.iter().all(|&v| new[v] != usize::MAX)).map(|f| f.map(|v| new[v])).collect();
-        (Mesh::new(kept.iter().map(|&i| full.vertices[i]).collect(), faces), kept)
-    };
+    let kept: Vec<usize> = (0..full.n_vertices()).filter(|&i| full.vertices[i][0] < 0.6).collect();
+    let part = full.submesh(&kept);
     write_mesh_off(&d.join("full.off"), &full);
     write_mesh_off(&d.join("part.off"), &part);
     run_ok(EIGS, [&d.p("full.off"), "-k", "12", "-o", &d.p("full.npz"), "-q"]);

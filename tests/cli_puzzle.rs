@@ -3,7 +3,6 @@
 //! columns. (The truth test on FAUST cut in three parts does not pass yet: see the README.)
 
 use fmcore::io::npy::{npy_f64, npy_i64, NpzIn, NpzOut};
-use fmcore::Mesh;
 
 mod common;
 
@@ -17,13 +16,8 @@ const DESCR: &str = env!("CARGO_BIN_EXE_fm-descriptors");
 fn bad_input_is_one_line_and_writes_nothing() {
     let d = tmpdir("bad");
     let full = common::grid_mesh(12, 12, |i, j| [i as f64 / 11.0, j as f64 / 11.0, 0.0]);
-    let (part, _) = {
-        let kept: Vec<usize> = (0..full.n_vertices()).filter(|&i| full.vertices[i][0] < 0.6).collect();
-        let mut new = vec![usize::MAX; full.n_vertices()];
-        kept.iter().enumerate().for_each(|(j, &i)| new[i] = j);
-        let faces = full.faces.iter().filter(|f| f.iter().all(|&v| new[v] != usize::MAX)).map(|f| f.map(|v| new[v])).collect();
-        (Mesh::new(kept.iter().map(|&i| full.vertices[i]).collect(), faces), kept)
-    };
+    let kept: Vec<usize> = (0..full.n_vertices()).filter(|&i| full.vertices[i][0] < 0.6).collect();
+    let part = full.submesh(&kept);
     write_mesh_off(&d.join("full.off"), &full);
     write_mesh_off(&d.join("part.off"), &part);
     run_ok(EIGS, [&d.p("full.off"), "-k", "12", "-o", &d.p("full.npz"), "-q"]);

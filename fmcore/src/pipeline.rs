@@ -138,14 +138,14 @@ pub fn match_spectra(s1: &Spectrum, s2: &Spectrum, opts: &MatchOptions, progress
     }
     let mut seconds = Vec::new();
     let mut t = std::time::Instant::now();
-    let mut lap = |name: &'static str, t: &mut std::time::Instant| {
+    let mut stage_done = |name: &'static str, t: &mut std::time::Instant| {
         seconds.push((name, t.elapsed().as_secs_f64()));
         *t = std::time::Instant::now();
     };
     progress("descriptors");
     let (d1, d2) = rayon::join(|| wks(s1, opts.n_descr), || wks(s2, opts.n_descr));
     let (d1, d2) = (d1?, d2?);
-    lap("descriptors", &mut t);
+    stage_done("descriptors", &mut t);
     progress("solve");
     let solve_opts = SolveOptions {
         weights: Weights { orient: opts.w_orient, ..Weights::default() },
@@ -155,19 +155,19 @@ pub fn match_spectra(s1: &Spectrum, s2: &Spectrum, opts: &MatchOptions, progress
     let sh1 = ShapeData { evals: &s1.evals, evecs: s1.evecs.as_ref(), mass: &s1.mass, descr: d1.as_ref(), mesh: s1.mesh.as_ref() };
     let sh2 = ShapeData { evals: &s2.evals, evecs: s2.evecs.as_ref(), mass: &s2.mass, descr: d2.as_ref(), mesh: s2.mesh.as_ref() };
     let sol = fs::solve(&sh1, &sh2, opts.k_solve, opts.k_solve, &solve_opts)?;
-    lap("solve", &mut t);
+    stage_done("solve", &mut t);
     let out = match opts.preset {
         Preset::Nonisometric => {
             progress("zoomout");
             let r = refine::zoomout(sol.c.as_ref(), s1, s2, opts.k_final, 1, &mut |_, _| {})?;
             let p2p_21 = r.p2p(s1, s2, false)?;
-            lap("refine", &mut t);
+            stage_done("refine", &mut t);
             Matched { c12: r.c12, p2p_21, chosen: "solve".into(), refined: Vec::new(), seconds: Vec::new() }
         }
         Preset::Isometric => {
             progress("sign search");
             let found = search::sign_search(s1, s2, &opts.search, &mut |_, _| {})?;
-            lap("search", &mut t);
+            stage_done("search", &mut t);
             progress("refining");
             let mut inits: Vec<(String, Mat<f64>)> =
                 search::distinct(&found.candidates, 1).into_iter().map(|c| (search::signs_label(&c.signs), c.c12.clone())).collect();
@@ -182,10 +182,10 @@ pub fn match_spectra(s1: &Spectrum, s2: &Spectrum, opts: &MatchOptions, progress
                     // ZoomOut from K1 to K1 (none).
                     *c = crate::fmap::extrinsic::zoomout_extrinsic(head.as_ref(), s1, s2, k1, EXTRINSIC_STEP, opts.extrinsic)?.c12;
                 }
-                lap("extrinsic", &mut t);
+                stage_done("extrinsic", &mut t);
             }
             let refined = search::select(s1, s2, inits, opts.k_final, &mut |_, _| {})?;
-            lap("refine", &mut t);
+            stage_done("refine", &mut t);
             let best = refined[0].clone();
             Matched {
                 c12: best.c12,

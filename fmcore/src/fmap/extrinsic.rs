@@ -27,7 +27,7 @@ use crate::spectral::Spectrum;
 use faer::{Mat, MatRef};
 
 /// Weighted rigid motion (R, t) with det R = +1 minimising `sum w_i |R a_i + t - b_i|^2`.
-pub fn rigid_fit(a: &[[f64; 3]], b: &[[f64; 3]], w: &[f64]) -> ([[f64; 3]; 3], [f64; 3]) {
+pub fn rigid_fit(a: &[[f64; 3]], b: &[[f64; 3]], w: &[f64]) -> Result<([[f64; 3]; 3], [f64; 3])> {
     let ws: f64 = w.iter().sum();
     let mut ca = [0.0; 3];
     let mut cb = [0.0; 3];
@@ -46,7 +46,7 @@ pub fn rigid_fit(a: &[[f64; 3]], b: &[[f64; 3]], w: &[f64]) -> ([[f64; 3]; 3], [
         }
     }
     // H = U S V^T; R = V diag(1, 1, det(V U^T)) U^T.
-    let svd = h.thin_svd().expect("3 x 3 SVD");
+    let svd = h.thin_svd().map_err(|e| FmError::numeric(format!("rigid fit: 3 x 3 SVD did not converge ({e:?})")))?;
     let (u, v) = (svd.U(), svd.V());
     let det3 = |m: &dyn Fn(usize, usize) -> f64| {
         m(0, 0) * (m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)) - m(0, 1) * (m(1, 0) * m(2, 2) - m(1, 2) * m(2, 0))
@@ -65,7 +65,7 @@ pub fn rigid_fit(a: &[[f64; 3]], b: &[[f64; 3]], w: &[f64]) -> ([[f64; 3]; 3], [
             t[i] -= r[i][j] * ca[j];
         }
     }
-    (r, t)
+    Ok((r, t))
 }
 
 /// One shape scaled to unit area: eigenvectors, masses, vertices.
@@ -147,14 +147,15 @@ pub fn zoomout_extrinsic(c12: MatRef<'_, f64>, s1: &Spectrum, s2: &Spectrum, k_f
     loop {
         let (s1k, mut s2k) = (shell(&a, k), shell(&b, k));
         let target: Vec<[f64; 3]> = p.iter().map(|&j| s1k[j]).collect();
-        let (r, t) = rigid_fit(&s2k, &target, &b.mass);
+        let (r, t) = rigid_fit(&s2k, &target, &b.mass)?;
         for q in s2k.iter_mut() {
             let o = *q;
             for i in 0..3 {
                 q[i] = r[i][0] * o[0] + r[i][1] * o[1] + r[i][2] * o[2] + t[i];
             }
         }
-        // ZoomOut's step in the scaled bases (the same C as in the original ones).
+        // ZoomOut's step in the scaled bases (sqrt(A1 / A2) times the C of the original ones:
+        // orthogonal for an area-preserving map whatever the two areas).
         let c = p2p_to_fmap(&p, a.phi.as_ref().subcols(0, k), b.phi.as_ref().subcols(0, k), &b.mass)?;
         let mut data = Mat::<f64>::zeros(n1, k + 3);
         faer::linalg::matmul::matmul(data.as_mut().subcols_mut(0, k), faer::Accum::Replace, a.phi.as_ref().subcols(0, k), c.transpose(), 1.0, faer::get_global_parallelism());
@@ -204,7 +205,7 @@ mod tests {
             q
         }).collect();
         let w = vec![1.0; a.len()];
-        let (r, t) = rigid_fit(&a, &b, &w);
+        let (r, t) = rigid_fit(&a, &b, &w).unwrap();
         for i in 0..3 {
             assert!((t[i] - tr[i]).abs() < 1e-10);
             for j in 0..3 {
@@ -213,7 +214,7 @@ mod tests {
         }
         // A mirror image: the best rotation leaves a residual.
         let m: Vec<[f64; 3]> = a.iter().map(|p| [-p[0], p[1], p[2]]).collect();
-        let (r, t) = rigid_fit(&a, &m, &w);
+        let (r, t) = rigid_fit(&a, &m, &w).unwrap();
         let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1]) - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
             + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
         assert!((det - 1.0).abs() < 1e-10);

@@ -210,12 +210,7 @@ pub fn clutter_map(
             }
         }
         on_iter(&format!("component {} of {nc}: {} vertices, {} eigenfunctions", c + 1, verts.len(), sub.k()));
-        let sub_mesh = {
-            let mut new = vec![usize::MAX; n2];
-            verts.iter().enumerate().for_each(|(j, &i)| new[i] = j);
-            let faces = mesh_scene.faces.iter().filter(|f| new[f[0]] != usize::MAX).map(|f| f.map(|x| new[x])).collect();
-            Mesh::new(verts.iter().map(|&i| mesh_scene.vertices[i]).collect(), faces)
-        };
+        let sub_mesh = mesh_scene.submesh(&verts);
         let (cand, res) = judge(model, mesh_model, g, &sub, Some(&sub_mesh), fc.as_ref(), opt, max_fit, max_distortion, on_iter)?;
         if let (true, Some(res)) = (cand.accepted, res) {
             for (i, &x) in verts.iter().enumerate() {

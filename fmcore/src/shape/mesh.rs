@@ -68,6 +68,17 @@ impl Mesh {
         Ok(())
     }
 
+    /// The submesh on the vertices `kept` (in that order: vertex j of the result is vertex
+    /// `kept[j]` here) with the faces whose three vertices are all kept, reindexed.
+    pub fn submesh(&self, kept: &[usize]) -> Mesh {
+        let mut new = vec![usize::MAX; self.n_vertices()];
+        for (j, &i) in kept.iter().enumerate() {
+            new[i] = j;
+        }
+        let faces = self.faces.iter().filter(|f| f.iter().all(|&v| new[v] != usize::MAX)).map(|f| f.map(|v| new[v])).collect();
+        Mesh::new(kept.iter().map(|&i| self.vertices[i]).collect(), faces)
+    }
+
     /// Total surface area (see [`crate::shape::Geometry`] for every other derived quantity).
     pub fn total_area(&self) -> f64 {
         super::geometry::Geometry::new(self).total_area()
@@ -105,5 +116,20 @@ impl Mesh {
             vertices: self.vertices.iter().map(|p| [p[0] * s, p[1] * s, p[2] * s]).collect(),
             faces: self.faces.clone(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn submesh_keeps_the_faces_inside_and_reindexes() {
+        // Two triangles sharing the edge 1-2; keeping 3, 1, 2 leaves the second, reindexed.
+        let m = Mesh::new(vec![[0., 0., 0.], [1., 0., 0.], [0., 1., 0.], [1., 1., 0.]], vec![[0, 1, 2], [1, 3, 2]]);
+        let s = m.submesh(&[3, 1, 2]);
+        assert_eq!(s.vertices, vec![[1., 1., 0.], [1., 0., 0.], [0., 1., 0.]]);
+        assert_eq!(s.faces, vec![[1, 0, 2]]);
+        assert_eq!(m.submesh(&[0, 1]).faces.len(), 0);
     }
 }

@@ -7,7 +7,7 @@ use fmcore::operators::laplacian::MassKind;
 use fmcore::pipeline::{match_spectra, MatchOptions, Preset};
 use fmcore::spectral::eigs::{laplacian_eigs, EigsOptions};
 use fmcore::Spectrum;
-use fmtools::{check_outputs, display_name, read_input, shape_laplacian, CommonArgs, Outputs, Progress};
+use fmtools::{check_outputs, display_name, read_shape, shape_laplacian, CommonArgs, Outputs, Progress};
 
 const TOOL: &str = "fm-match";
 
@@ -156,9 +156,7 @@ fn pipeline(a: &Args, o: &MatchOptions) -> Vec<String> {
 /// fm-eigs's defaults on a mesh: cotan Laplacian, lumped (barycentric) mass, k eigenpairs.
 fn spectrum(path: &str, k: usize, quiet: bool) -> Result<Spectrum> {
     let name = display_name(path);
-    let bytes = read_input(path)?;
-    let shape = fmcore::io::cloud::read_shape(&bytes, path).map_err(|e| e.context(name))?;
-    drop(bytes);
+    let shape = read_shape(path)?;
     if shape.is_point_cloud() {
         return Err(FmError::input(format!("{name}: a point cloud; fm-match needs triangle meshes (use fm-eigs, fm-solve --w-orient 0 and fm-zoomout)")));
     }
