@@ -198,16 +198,20 @@ impl Manifold for Stiefel {
         }
     }
     fn violation(&self, x: MatRef<'_, f64>) -> f64 {
-        let g = x.transpose() * x;
-        let mut s = 0.0;
-        for j in 0..self.p {
-            for i in 0..self.p {
-                let d = g[(i, j)] - if i == j { 1.0 } else { 0.0 };
-                s += d * d;
-            }
-        }
-        s.sqrt()
+        off_identity(x.transpose() * x)
     }
+}
+
+/// `||G - I||_F` of a square Gram matrix (the constraint violation of both Stiefel manifolds).
+fn off_identity(g: Mat<f64>) -> f64 {
+    let mut s = 0.0;
+    for j in 0..g.ncols() {
+        for i in 0..g.nrows() {
+            let d = g[(i, j)] - if i == j { 1.0 } else { 0.0 };
+            s += d * d;
+        }
+    }
+    s.sqrt()
 }
 
 /// The SPD matrix M of a generalised Stiefel manifold: diagonal (a lumped mass) or sparse.
@@ -306,15 +310,7 @@ impl Manifold for GeneralizedStiefel {
         m_orthonormalize(y.as_ref(), my.as_ref())
     }
     fn violation(&self, x: MatRef<'_, f64>) -> f64 {
-        let g = x.transpose() * self.metric.apply(x);
-        let mut s = 0.0;
-        for j in 0..self.p {
-            for i in 0..self.p {
-                let d = g[(i, j)] - if i == j { 1.0 } else { 0.0 };
-                s += d * d;
-            }
-        }
-        s.sqrt()
+        off_identity(x.transpose() * self.metric.apply(x))
     }
 }
 
