@@ -58,3 +58,76 @@ fn bad_input_is_one_line_and_writes_nothing() {
     let u = z.req_f64("u").unwrap();
     assert_eq!(u.shape, vec![full.n_vertices(), 2]);
 }
+
+fn faust(name: &str) -> Option<std::path::PathBuf> {
+    let p = common::shared_data("faust_6890").join(name);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("skipped: {} not found (FAUST 6890 registrations)", p.display());
+        None
+    }
+}
+
+fn rows_normalised(m: &[f64], n: usize, d: usize) -> faer::Mat<f64> {
+    // .npy is row-major (n, d).
+    faer::Mat::from_fn(n, d, |i, j| {
+        let l = (0..d).map(|t| m[i * d + t] * m[i * d + t]).sum::<f64>().sqrt().max(1e-300);
+        m[i * d + j] / l
+    })
+}
+
+/// fm-descriptors --kind shot against truth: (1) invariant to a rotation + translation of a
+/// FAUST shape (every entry to 1e-9); (2) a plane cut of the same shape: a vertex whose
+/// radius-neighbourhood is untouched by the cut has the descriptor of the same vertex of the
+/// full shape, so its nearest neighbour in descriptor space is that vertex (>= 99 % of them).
+#[test]
+fn shot_is_rotation_invariant_and_local_on_faust() {
+    let Some(path) = faust("tr_reg_000.off") else { return };
+    let d = tmpdir("shot");
+    let m = load_mesh(&path);
+    let n = m.n_vertices();
+    let (c, s) = (0.6f64.cos(), 0.6f64.sin());
+    // Rotation about (1, 1, 1)/sqrt(3) by 0.6 rad (Rodrigues), then a shift.
+    let k = [1.0 / 3f64.sqrt(); 3];
+    let rot = |p: [f64; 3]| {
+        let kx = [k[1] * p[2] - k[2] * p[1], k[2] * p[0] - k[0] * p[2], k[0] * p[1] - k[1] * p[0]];
+        let kd = k[0] * p[0] + k[1] * p[1] + k[2] * p[2];
+        [0, 1, 2].map(|t| p[t] * c + kx[t] * s + k[t] * kd * (1.0 - c) + [0.5, -2.0, 1.0][t])
+    };
+    let mr = fmcore::Mesh::new(m.vertices.iter().map(|&p| rot(p)).collect(), m.faces.clone());
+    let kept: Vec<usize> = (0..n).filter(|&i| m.vertices[i][1] > -0.3).collect();
+    let cut = m.submesh(&kept);
+    write_mesh_off(&d.join("rot.off"), &mr);
+    write_mesh_off(&d.join("cut.off"), &cut);
+    let po = path.to_string_lossy().into_owned();
+    for (src, name) in [(po.as_str(), "a"), (&d.p("rot.off"), "b"), (&d.p("cut.off"), "c")] {
+        run_ok(EIGS, [src, "-k", "4", "-o", &d.p(&format!("{name}.npz")), "-q"]);
+        run_ok(DESCR, [&d.p(&format!("{name}.npz")), "--kind", "shot", "--radius", "0.1", "-o", &d.p(&format!("{name}.npy")), "-q"]);
+    }
+    let a = fmcore::io::npy::read_npy_f64(&d.read("a.npy")).unwrap();
+    let b = fmcore::io::npy::read_npy_f64(&d.read("b.npy")).unwrap();
+    let cd = fmcore::io::npy::read_npy_f64(&d.read("c.npy")).unwrap();
+    assert_eq!(a.shape, vec![n, 64]);
+    let worst = a.data.iter().zip(&b.data).fold(0.0f64, |w, (x, y)| w.max((x - y).abs()));
+    // Columns are divided by sqrt(area): compare at the scale of one entry.
+    let scale = a.data.iter().fold(0.0f64, |w, x| w.max(x.abs()));
+    assert!(worst < 1e-9 * scale, "rotation changes SHOT by {worst} (largest entry {scale})");
+    // Interior vertices of the cut: no removed vertex within the radius (+ a margin).
+    let removed: Vec<[f64; 3]> = (0..n).filter(|&i| m.vertices[i][1] <= -0.3).map(|i| m.vertices[i]).collect();
+    let interior: Vec<usize> = (0..kept.len())
+        .filter(|&j| {
+            let p = m.vertices[kept[j]];
+            removed.iter().all(|q| (0..3).map(|t| (p[t] - q[t]).powi(2)).sum::<f64>() > 0.15f64.powi(2))
+        })
+        .collect();
+    assert!(interior.len() > kept.len() / 2, "{} interior of {}", interior.len(), kept.len());
+    let fa = rows_normalised(&a.data, n, 64);
+    let fc = rows_normalised(&cd.data, kept.len(), 64);
+    let q = faer::Mat::from_fn(interior.len(), 64, |i, j| fc[(interior[i], j)]);
+    let nn = fmcore::knn::nearest(fa.as_ref(), q.as_ref());
+    let hits = interior.iter().zip(&nn).filter(|(&j, &x)| kept[j] == x).count();
+    let frac = hits as f64 / interior.len() as f64;
+    eprintln!("SHOT: rotation max difference {worst:.2e}; cut: {hits} of {} interior vertices matched to themselves", interior.len());
+    assert!(frac >= 0.99, "only {frac:.3} of the interior cut vertices match themselves");
+}

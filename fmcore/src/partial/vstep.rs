@@ -81,8 +81,23 @@ impl<'a> VEnergy<'a> {
     }
 
     pub fn eval(&self, v: &[f64], grad: Option<&mut [f64]>) -> VTerms {
-        let (n, p) = self.g.shape();
         let u: Vec<f64> = v.iter().map(|&x| eta(x)).collect();
+        match grad {
+            Some(g) => {
+                let t = self.eval_u(&u, Some(&mut *g));
+                for i in 0..v.len() {
+                    g[i] *= eta_prime(v[i]);
+                }
+                t
+            }
+            None => self.eval_u(&u, None),
+        }
+    }
+
+    /// The energy as a function of the indicator u itself (the puzzle's u-step, where u lives
+    /// on the simplex); when `grad` is given, dE/du into it.
+    pub fn eval_u(&self, u: &[f64], grad: Option<&mut [f64]>) -> VTerms {
+        let (n, p) = self.g.shape();
         let par = crate::numerics::threads::par();
         // H = diag(a u) G; R = C A - Phi^T H.
         let h = Mat::from_fn(n, p, |i, j| self.area[i] * u[i] * self.g[(i, j)]);
@@ -124,9 +139,7 @@ impl<'a> VEnergy<'a> {
                 }
                 gu[i] += -self.w_data * self.area[i] * s - 2.0 * self.mu3 * da * self.area[i];
             }
-            for i in 0..n {
-                g[i] = gu[i] * eta_prime(v[i]);
-            }
+            g[..n].copy_from_slice(&gu);
         }
         VTerms { data, area: da * da, ms, total, area_u }
     }

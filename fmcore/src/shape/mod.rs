@@ -11,6 +11,7 @@ pub mod check;
 pub mod geometry;
 pub mod mesh;
 pub mod primitives;
+pub mod shot;
 pub mod topology;
 
 pub use geometry::Geometry;

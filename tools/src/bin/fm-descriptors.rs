@@ -21,11 +21,18 @@ const TOOL: &str = "fm-descriptors";
 [ln lambda_1 + 2 sigma, ln lambda_max - 2 sigma], sigma = 7 (ln lambda_max - ln lambda_1) / N; \
 with --landmarks the kernels centred at those vertices are appended (landmark-major columns). \
 Every S-th column is kept, then each column is scaled to unit M-norm (sum_i m_i d_i^2 = 1). \
---segments appends one indicator column per non-negative label (ascending), also M-normalised.",
+--segments appends one indicator column per non-negative label (ascending), also M-normalised. \
+--kind shot: SHOT-style local descriptors from the spectrum's mesh (Tombari et al. 2010, the descriptor of \
+the non-rigid puzzles paper): local reference frame from the weighted covariance of the neighbours within \
+--radius (x signed towards the neighbourhood, z along the vertex normal), area-weighted histograms of \
+n_q . z in 4 azimuth x 2 elevation x 2 radial bins x 4 cosine bins (64 columns, linear interpolation), rows \
+of unit norm; the columns are then divided by sqrt(area), not M-normalised, so that a part and its model \
+(same --radius, the model's scale) share values (fm-partial and fm-puzzle multiply by sqrt(area) back).",
     after_help = "Examples:\n  \
 fm-descriptors s1.npz --kind wks -o d1.npy\n  \
 fm-descriptors s1.npz --kind wks -n 100 --subsample-step 2 --landmarks lm1.txt -o d1.npy\n  \
-fm-descriptors s1.npz --kind none --segments seg1.txt -o d1.npy\n\n\
+fm-descriptors s1.npz --kind none --segments seg1.txt -o d1.npy\n  \
+fm-descriptors model.npz --kind shot --radius 0.1 -o dm.npy; fm-descriptors part.npz --kind shot --radius 0.1 -o dp.npy\n\n\
 Output: (n, d) float64 .npy. Defaults follow pyFM: N = 100, K = 128 eigenpairs (or all stored \
 if fewer), S = 1."
 )]
@@ -53,6 +60,9 @@ struct Args {
     /// Per-vertex integer segment labels (.npy or text); negative = no segment.
     #[arg(long, value_name = "FILE")]
     segments: Option<String>,
+    /// SHOT radius in the mesh's units (default 0.08 sqrt(area); give the model's for a part).
+    #[arg(long, value_name = "R")]
+    radius: Option<f64>,
     /// Output (n, d) .npy; default stdout.
     #[arg(short, long, value_name = "D.npy")]
     output: Option<String>,
@@ -65,6 +75,7 @@ struct Args {
 enum DescrKind {
     Hks,
     Wks,
+    Shot,
     None,
 }
 
@@ -73,7 +84,7 @@ impl DescrKind {
         match self {
             DescrKind::Hks => Some(Kind::Hks),
             DescrKind::Wks => Some(Kind::Wks),
-            DescrKind::None => None,
+            DescrKind::None | DescrKind::Shot => None,
         }
     }
 }
@@ -103,7 +114,25 @@ fn main() {
             return Err(FmError::usage("--landmarks-only needs --landmarks"));
         }
         let mut d = Mat::<f64>::zeros(n, 0);
-        if let Some(kind) = args.kind.kind() {
+        if args.radius.is_some() && args.kind != DescrKind::Shot {
+            return Err(FmError::usage("--radius is for --kind shot"));
+        }
+        if args.kind == DescrKind::Shot {
+            if landmarks.is_some() {
+                return Err(FmError::usage("--landmarks needs --kind hks or wks"));
+            }
+            let mesh = spec.mesh.as_ref().filter(|m| !m.faces.is_empty()).ok_or_else(|| FmError::input(format!("{sname}: --kind shot needs the mesh (vertices and faces) in the spectrum")))?;
+            let area = mesh.total_area();
+            let radius = args.radius.unwrap_or(0.08 * area.sqrt());
+            let mut s = fmcore::shape::shot::shot(mesh, &fmcore::shape::shot::ShotParams::with_radius(radius)).map_err(|e| e.context(sname))?;
+            let sc = 1.0 / area.sqrt().max(1e-300);
+            for j in 0..s.ncols() {
+                for i in 0..s.nrows() {
+                    s[(i, j)] *= sc;
+                }
+            }
+            d = s;
+        } else if let Some(kind) = args.kind.kind() {
             let params = Params {
                 n_descr: args.n,
                 k,

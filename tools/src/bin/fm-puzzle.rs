@@ -15,14 +15,20 @@ const TOOL: &str = "fm-puzzle";
     version,
     about = "Non-rigid puzzle: parts matched into one model, with the model's segmentation",
     long_about = "Non-rigid puzzles (Litany, Rodolà, Bronstein, Bronstein, Cremers 2016; course section 4.3). \
-MODEL is the full shape (shape 1), PART1.. the parts (each a shape 2; all at the model's scale). Every part is matched \
-alone by the partial functional map of fm-partial and judged by its relative residual ||C A - B(v)||_2,1 / ||A||_2,1: \
-parts above --max-fit match nothing. The accepted parts' indicators on the model are put on the simplex \
-(u_i = v_i / max(1, sum_j v_j), u_0 = 1 - sum u_i the missing part), each part is matched again with the model's \
-descriptors masked by its u_i, --rounds times.",
+MODEL is the full shape (shape 1), PART1.. the parts (each a shape 2; all at the model's scale). (1) Votes: every part \
+vertex votes, with its area, for the model vertex of nearest descriptor (rows at unit norm); the votes are smoothed in \
+the model's first --k-smooth eigenfunctions into a density s_i. (2) Competition: each model vertex goes to the part of \
+largest s_i, or to 'missing' (column 0) when all are below --tau; u_i = s_i / (tau + sum_j s_j). A part that wins less \
+than --min-won of its own area matches nothing (rejected), and the competition is run again without it. (3) Each \
+accepted part is matched by fm-partial's partial functional map with the model's descriptors masked by its region, \
+and rejected when its relative residual is above --max-fit or its point map's metric distortion above \
+--max-distortion; its point map is restricted to its region. (4) With --rounds N: N rounds of the joint u-step of the \
+fm-partial energies (u a row-wise softmax; data, area and Mumford-Shah terms summed over the parts) and masked C-steps. \
+Descriptors must be local, the same on a part as on the model: fm-descriptors --kind shot with the same --radius on \
+every shape (WKS changes with the part's spectrum).",
     after_help = "Examples:\n  \
 fm-eigs model.off -k 150 -o m.npz; for p in p1 p2 p3; do fm-eigs $p.off -k 70 -o $p.npz; done\n  \
-fm-descriptors m.npz -o dm.npy; fm-descriptors p1.npz -o d1.npy; ...\n  \
+fm-descriptors m.npz --kind shot --radius 0.1 -o dm.npy; fm-descriptors p1.npz --kind shot --radius 0.1 -o d1.npy; ...\n  \
 fm-puzzle m.npz p1.npz p2.npz p3.npz --descr dm.npy d1.npy d2.npy d3.npy -k 60 -o puzzle.npz --report r.json\n\n\
 Output .npz: u (n_model, p+1) f8, rows sum to 1, column 0 = missing, column i = part i; labels (n_model,) i8 the \
 argmax of u; fit (p,) f8; accepted (p,) i8 (1/0); for each part i = 1..p: C12_i (k_i x k_i, MODEL -> PART i) and \
@@ -45,14 +51,26 @@ struct Args {
     /// Outer iterations of each part's first partial map.
     #[arg(long, default_value_t = 2, value_name = "N")]
     outer: usize,
-    /// Rounds of (u-step, masked re-matching of every part).
-    #[arg(long, default_value_t = 1, value_name = "N")]
+    /// Rounds of (joint u-step of the fm-partial energies, C-steps) after the competition.
+    #[arg(long, default_value_t = 0, value_name = "N")]
     rounds: usize,
+    /// Eigenfunctions of the model that smooth the votes.
+    #[arg(long, default_value_t = 20, value_name = "K")]
+    k_smooth: usize,
+    /// Vote density below which a model vertex is missing.
+    #[arg(long, default_value_t = 0.2, value_name = "T")]
+    tau: f64,
+    /// Smallest share of its own area a part must win.
+    #[arg(long, default_value_t = 0.5, value_name = "F")]
+    min_won: f64,
+    /// L-BFGS iterations of each joint u-step.
+    #[arg(long, default_value_t = 150, value_name = "N")]
+    u_iters: usize,
     /// Largest relative residual of an accepted part.
     #[arg(long, default_value_t = 0.5, value_name = "F")]
     max_fit: f64,
     /// Largest metric distortion of an accepted part's point map.
-    #[arg(long, default_value_t = 0.6, value_name = "F")]
+    #[arg(long, default_value_t = 1.0, value_name = "F")]
     max_distortion: f64,
     #[arg(long, default_value_t = 30.0, value_name = "W")]
     mu2: f64,
@@ -132,7 +150,8 @@ fn body(a: &Args) -> Result<()> {
     let prog = Progress::new(TOOL, a.common.quiet);
     let t0 = std::time::Instant::now();
     let inputs: Vec<_> = parts.iter().zip(&descr[1..]).map(|(s, d)| (s, d.view())).collect();
-    let res = puzzle::puzzle(&model, &mesh, descr[0].view(), &inputs, &opt, a.max_fit, a.max_distortion, a.rounds, &mut |m| prog.update(m))?;
+    let popt = puzzle::PuzzleOptions { max_fit: a.max_fit, max_distortion: a.max_distortion, rounds: a.rounds, u_iters: a.u_iters, k_smooth: a.k_smooth, tau: a.tau, min_won: a.min_won };
+    let res = puzzle::puzzle(&model, &mesh, descr[0].view(), &inputs, &opt, &popt, &mut |m| prog.update(m))?;
     prog.done();
     let (n, p) = (model.n(), parts.len());
     let labels: Vec<i64> = (0..n)
@@ -158,7 +177,7 @@ fn body(a: &Args) -> Result<()> {
     let areas: Vec<f64> = (0..=p).map(|j| (0..n).map(|x| res.u[(x, j)] * model.mass[x]).sum()).collect();
     let report = serde_json::json!({
         "k": a.k, "max_fit": a.max_fit, "rounds": a.rounds, "parts": res.parts,
-        "area_model": area_m, "area_u": areas, "seconds": t0.elapsed().as_secs_f64(),
+        "area_model": area_m, "area_u": areas, "u_energy": res.energies, "seconds": t0.elapsed().as_secs_f64(),
     });
     let bytes = z.to_bytes()?;
     Outputs::with(|o| {
