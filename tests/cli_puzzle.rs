@@ -1,16 +1,20 @@
-//! fm-puzzle: bad input (part larger than the model, a part without faces, k above a part's
-//! spectrum, descriptors of the wrong size): one line, no output; on good input u has p + 1
-//! columns. (The truth test on FAUST cut in three parts does not pass yet: see the README.)
+//! fm-puzzle against truth (FAUST tr_reg_001 cut in 3 parts plus the TOSCA cat matched into
+//! tr_reg_000; same vertex order, so the true labels of the model are the parts' vertex
+//! indices), fm-descriptors --kind shot against truth (rotation invariance, a cut of the same
+//! shape), and bad input (part larger than the model, a part without faces, k above a part's
+//! spectrum, descriptors of the wrong size): one line, no output.
 
 use fmcore::io::npy::{npy_f64, npy_i64, NpzIn, NpzOut};
 
 mod common;
 
-use common::{assert_nothing_left, assert_one_line_error, run_code, run_ok, tmpdir, write_mesh_off};
+use common::{assert_nothing_left, assert_one_line_error, load_mesh, run_code, run_ok, tmpdir, write_mesh_off};
 
 const PUZZLE: &str = env!("CARGO_BIN_EXE_fm-puzzle");
 const EIGS: &str = env!("CARGO_BIN_EXE_fm-eigs");
 const DESCR: &str = env!("CARGO_BIN_EXE_fm-descriptors");
+const K_TEST: &str = "40";
+const OUTER_TEST: &str = "1";
 
 #[test]
 fn bad_input_is_one_line_and_writes_nothing() {
@@ -130,4 +134,77 @@ fn shot_is_rotation_invariant_and_local_on_faust() {
     let frac = hits as f64 / interior.len() as f64;
     eprintln!("SHOT: rotation max difference {worst:.2e}; cut: {hits} of {} interior vertices matched to themselves", interior.len());
     assert!(frac >= 0.99, "only {frac:.3} of the interior cut vertices match themselves");
+}
+
+/// Course 4.3: tr_reg_001 cut into 3 connected parts (graph-distance Voronoi cells of the top
+/// of the head, the left foot and the right hand: about 30 / 19 / 50 % of the area) plus the
+/// TOSCA cat0 scaled to a quarter of the model's area, matched into tr_reg_000 with SHOT. The
+/// model's labels (argmax u) agree with the true ones on >= 85 % of its area, the cat gets
+/// < 5 % and is reported as matching nothing, every part's point map lands in its true region
+/// for >= 90 % of its vertices.
+#[test]
+fn puzzle_of_three_faust_parts_and_a_cat_against_truth() {
+    let (Some(p0), Some(p1)) = (faust("tr_reg_000.off"), faust("tr_reg_001.off")) else { return };
+    let cat_path = common::shared_data("tosca_r_5k_isometric/cat0.off");
+    assert!(cat_path.exists(), "shared data missing: {}", cat_path.display());
+    let d = tmpdir("puzzle");
+    let model = load_mesh(&p0);
+    let src = load_mesh(&p1);
+    let n = src.n_vertices();
+    let y = |i: usize| src.vertices[i][1];
+    let x = |i: usize| src.vertices[i][0];
+    let arg = |f: &dyn Fn(usize) -> f64| (0..n).fold(0, |b, i| if f(i) < f(b) { i } else { b });
+    let seeds = [arg(&|i| -y(i)), arg(&|i| y(i) + if x(i) < 0.0 { 10.0 } else { 0.0 }), arg(&|i| x(i))];
+    use fmcore::geodesic::graph::{dijkstra, EdgeGraph};
+    let gr = EdgeGraph::new(&src);
+    let dist: Vec<Vec<f64>> = seeds.iter().map(|&s| dijkstra(&gr, s)).collect();
+    let truth: Vec<usize> = (0..n).map(|i| (0..3).fold(0, |b, j| if dist[j][i] < dist[b][i] { j } else { b }) + 1).collect();
+    let am: f64 = model.total_area();
+    let mut kept = Vec::new();
+    for j in 1..=3 {
+        let k: Vec<usize> = (0..n).filter(|&i| truth[i] == j).collect();
+        write_mesh_off(&d.join(&format!("p{j}.off")), &src.submesh(&k));
+        kept.push(k);
+    }
+    let cat = load_mesh(&cat_path);
+    let s = (0.25 * am / cat.total_area()).sqrt();
+    write_mesh_off(&d.join("p4.off"), &fmcore::Mesh::new(cat.vertices.iter().map(|p| p.map(|t| t * s)).collect(), cat.faces.clone()));
+    let po = p0.to_string_lossy().into_owned();
+    let names = ["m", "p1", "p2", "p3", "p4"];
+    for name in names {
+        let off = if name == "m" { po.clone() } else { d.p(&format!("{name}.off")) };
+        run_ok(EIGS, [&off, "-k", "50", "-o", &d.p(&format!("{name}.npz")), "-q"]);
+        run_ok(DESCR, [&d.p(&format!("{name}.npz")), "--kind", "shot", "--radius", "0.1", "-o", &d.p(&format!("d{name}.npy")), "-q"]);
+    }
+    let t0 = std::time::Instant::now();
+    let mut args: Vec<String> = names.iter().map(|nm| d.p(&format!("{nm}.npz"))).collect();
+    args.push("--descr".into());
+    args.extend(names.iter().map(|nm| d.p(&format!("d{nm}.npy"))));
+    args.extend(["-k", K_TEST, "--outer", OUTER_TEST, "-o", &d.p("out.npz"), "--report", &d.p("r.json"), "-q"].map(String::from));
+    run_ok(PUZZLE, &args);
+    let secs = t0.elapsed().as_secs_f64();
+    let mut z = NpzIn::from_bytes(d.read("out.npz")).unwrap();
+    let labels = z.req_i64("labels").unwrap().data;
+    let u = z.req_f64("u").unwrap();
+    assert_eq!(u.shape, vec![model.n_vertices(), 5]);
+    for r in 0..model.n_vertices() {
+        let sum: f64 = (0..5).map(|c| u.data[r * 5 + c]).sum();
+        assert!((sum - 1.0).abs() < 1e-9, "row {r} of u sums to {sum}");
+    }
+    let mass = fmcore::shape::shot::vertex_normals_and_areas(&model).1;
+    let total: f64 = mass.iter().sum();
+    let agree: f64 = (0..n).filter(|&i| labels[i] == truth[i] as i64).map(|i| mass[i]).sum::<f64>() / total;
+    let extra: f64 = (0..n).filter(|&i| labels[i] == 4).map(|i| mass[i]).sum::<f64>() / total;
+    let accepted = z.req_i64("accepted").unwrap().data;
+    let mut in_region = Vec::new();
+    for j in 1..=3 {
+        let p2p = z.req_i64(&format!("p2p_{j}")).unwrap().data;
+        let hit = p2p.iter().filter(|&&t| t >= 0 && truth[t as usize] == j).count();
+        in_region.push(hit as f64 / p2p.len() as f64);
+    }
+    eprintln!("puzzle: agreement {agree:.3}, cat {extra:.3}, accepted {accepted:?}, p2p in the true region {in_region:.3?}, fm-puzzle {secs:.0} s (under load)");
+    assert!(agree >= 0.85, "labels agree on {agree:.3} of the model's area");
+    assert!(extra < 0.05, "the cat gets {extra:.3} of the model's area");
+    assert_eq!(accepted, vec![1, 1, 1, 0]);
+    assert!(in_region.iter().all(|&f| f >= 0.9), "{in_region:?}");
 }
