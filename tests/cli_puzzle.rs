@@ -38,6 +38,14 @@ fn bad_input_is_one_line_and_writes_nothing() {
     o.add("vertices", npy_f64(&verts.shape, &verts.data));
     o.add("faces", npy_i64(&[0, 3], &[]));
     d.write("nofaces.npz", o.to_bytes().unwrap());
+    // SHOT needs the mesh and a positive radius: one line, no output.
+    for (spec, radius, code, want) in [("nofaces.npz", "0.1", 1, "mesh"), ("part.npz", "-1", 2, "radius")] {
+        let (c, _, err) = run_code(DESCR, [&d.p(spec), "--kind", "shot", &format!("--radius={radius}"), "-o", &d.p("shot.npy")]);
+        assert_eq!(c, code, "{err}");
+        assert_one_line_error(&err, "fm-descriptors");
+        assert!(err.contains(want), "{err}");
+        assert_nothing_left(&d, &["shot.npy"]);
+    }
     let outs = ["out.npz", "r.json"];
     let go = |m: &str, p: &str, dm: &str, dp: &str, k: &str| {
         run_code(PUZZLE, [&d.p(m), &d.p(p), "--descr", &d.p(dm), &d.p(dp), "-k", k, "-o", &d.p("out.npz"), "--report", &d.p("r.json")])
@@ -194,7 +202,7 @@ fn puzzle_of_three_faust_parts_and_a_cat_against_truth() {
     let mass = fmcore::shape::shot::vertex_normals_and_areas(&model).1;
     let total: f64 = mass.iter().sum();
     let agree: f64 = (0..n).filter(|&i| labels[i] == truth[i] as i64).map(|i| mass[i]).sum::<f64>() / total;
-    let extra: f64 = (0..n).filter(|&i| labels[i] == 4).map(|i| mass[i]).sum::<f64>() / total;
+    let extra: f64 = (0..n).filter(|&i| labels[i] == 4).map(|i| mass[i]).sum::<f64>() / total + 0.0;
     let accepted = z.req_i64("accepted").unwrap().data;
     let mut in_region = Vec::new();
     for j in 1..=3 {
