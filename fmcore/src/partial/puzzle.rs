@@ -17,7 +17,7 @@
 //!    judged by [`super::clutter::judge`]: relative residual, metric distortion) with the model's
 //!    descriptors masked by its region (the first C-step); a part failing those tests is
 //!    rejected and (2) is run again; its point map is restricted to its region;
-//! 4. optionally (`rounds` > 0) the joint u-step of the 4.1 energies: u a row-wise softmax of
+//! 4. `rounds` (default 1) times the joint u-step of the 4.1 energies: u a row-wise softmax of
 //!    free variables z (rows on the simplex),
 //!    `E(u) = sum_i [ w ||C_i A_i - Phi^T S diag(u_i) G||_{2,1} + mu3 (area_i - a . u_i)^2
 //!    + mu4 MS(u_i) ]` ([`super::vstep::VEnergy::eval_u`] summed), L-BFGS from (2)'s u,
@@ -71,7 +71,7 @@ pub struct PuzzleOptions {
 
 impl Default for PuzzleOptions {
     fn default() -> Self {
-        PuzzleOptions { max_fit: 0.5, max_distortion: 1.0, rounds: 0, u_iters: 150, k_smooth: 20, tau: 0.2, min_won: 0.5 }
+        PuzzleOptions { max_fit: 0.5, max_distortion: 1.0, rounds: 1, u_iters: 150, k_smooth: 20, tau: 0.2, min_won: 0.5 }
     }
 }
 

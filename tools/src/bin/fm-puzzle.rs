@@ -22,7 +22,7 @@ largest s_i, or to 'missing' (column 0) when all are below --tau; u_i = s_i / (t
 than --min-won of its own area matches nothing (rejected), and the competition is run again without it. (3) Each \
 accepted part is matched by fm-partial's partial functional map with the model's descriptors masked by its region, \
 and rejected when its relative residual is above --max-fit or its point map's metric distortion above \
---max-distortion; its point map is restricted to its region. (4) With --rounds N: N rounds of the joint u-step of the \
+--max-distortion; its point map is restricted to its region. (4) --rounds N (default 1): N rounds of the joint u-step of the \
 fm-partial energies (u a row-wise softmax; data, area and Mumford-Shah terms summed over the parts) and masked C-steps. \
 Descriptors must be local, the same on a part as on the model: fm-descriptors --kind shot with the same --radius on \
 every shape (WKS changes with the part's spectrum).",
@@ -52,7 +52,7 @@ struct Args {
     #[arg(long, default_value_t = 2, value_name = "N")]
     outer: usize,
     /// Rounds of (joint u-step of the fm-partial energies, C-steps) after the competition.
-    #[arg(long, default_value_t = 0, value_name = "N")]
+    #[arg(long, default_value_t = 1, value_name = "N")]
     rounds: usize,
     /// Eigenfunctions of the model that smooth the votes.
     #[arg(long, default_value_t = 20, value_name = "K")]
