@@ -89,7 +89,7 @@ fn the_fixed_point_keeps_the_initial_map() {
     dir.write("c.npy", npy_mat(c.as_ref()));
     write_p2p(&dir, "t0.npy", &t0);
     let sp = dir.p("sphere.npz");
-    run_ok(FLOW, [&sp, &sp, &dir.p("c.npy"), "--init", &dir.p("t0.npy"), "-o", &dir.p("out.npy"), "--bary-out", &dir.p("b.npz")]);
+    run_ok(FLOW, [&sp, &sp, &dir.p("c.npy"), "--init", &dir.p("t0.npy"), "--refine", "none", "-o", &dir.p("out.npy"), "--bary-out", &dir.p("b.npz")]);
     assert_eq!(read_p2p(&dir.join("out.npy")), t0);
     let pos = bary_positions(&dir.join("b.npz"), &mesh);
     let worst = pos.iter().zip(&t0).map(|(p, &v)| norm(sub(*p, mesh.vertices[v]))).fold(0.0, f64::max);
@@ -147,10 +147,22 @@ fn faust_error(map: &str) -> f64 {
     r["mean"].as_f64().unwrap()
 }
 
-/// The bundled FAUST_r pair: T0 = the nearest-neighbour map of fm-solve's C12 (k = 50), C12 =
-/// its ZoomOut refinement (k = 100). The flow does not make the map worse.
+/// The mean edge stretch |T(u) - T(v)| / |u - v| over the edges of `mesh2` of a vertex map into
+/// `mesh1` (computed here, independently of fm-flowmap's report).
+fn vertex_stretch(mesh1: &fmcore::Mesh, mesh2: &fmcore::Mesh, p2p: &[usize]) -> f64 {
+    let mut e: Vec<(usize, usize)> = mesh2.faces.iter().flat_map(|f| (0..3).map(move |i| (f[i].min(f[(i + 1) % 3]), f[i].max(f[(i + 1) % 3])))).collect();
+    e.sort_unstable();
+    e.dedup();
+    let r: Vec<f64> = e.iter().map(|&(u, v)| norm(sub(mesh1.vertices[p2p[u]], mesh1.vertices[p2p[v]])) / norm(sub(mesh2.vertices[u], mesh2.vertices[v]))).collect();
+    r.iter().sum::<f64>() / r.len() as f64
+}
+
+/// The bundled FAUST_r pair with T0 = fm-p2p of a ZoomOut map (k = 50 -> 100) and C12 = that
+/// ZoomOut map (the fixed point of ZoomOut, where the flow alone has almost nothing to move):
+/// the output is not less accurate than T0 (fm-eval, no tolerance) and more continuous (edge
+/// stretch of the vertex map; pyFM's geodesic `continuity` in tests/python/test_flowmap_continuity.py).
 #[test]
-fn faust_pair_is_not_made_worse() {
+fn faust_pair_is_not_made_worse_and_more_continuous() {
     let dir = tmpdir("faust");
     let p = |n: &str| dir.p(n);
     run_ok(EIGS, [MESH0, "-k", "100", "-q", "-o", &p("s1.npz")]);
@@ -158,17 +170,27 @@ fn faust_pair_is_not_made_worse() {
     run_ok(DESCR, [&p("s1.npz"), "--kind", "wks", "-o", &p("d1.npy")]);
     run_ok(DESCR, [&p("s2.npz"), "--kind", "wks", "-o", &p("d2.npy")]);
     run_ok(SOLVE, [&p("s1.npz"), &p("s2.npz"), "--descr1", &p("d1.npy"), "--descr2", &p("d2.npy"), "-k", "50", "-o", &p("c50.npy")]);
-    run_ok(P2P, [&p("s1.npz"), &p("s2.npz"), &p("c50.npy"), "-o", &p("t0.npy")]);
     run_ok(ZOOMOUT, [&p("s1.npz"), &p("s2.npz"), &p("c50.npy"), "--k-final", "100", "-o", &p("c12.npy")]);
+    run_ok(P2P, [&p("s1.npz"), &p("s2.npz"), &p("c12.npy"), "-o", &p("t0.npy")]);
     let t = std::time::Instant::now();
     run_ok(FLOW, [&p("s1.npz"), &p("s2.npz"), &p("c12.npy"), "--init", &p("t0.npy"), "-o", &p("out.npy"), "--report", &p("r.json")]);
     let secs = t.elapsed().as_secs_f64();
-    let (e0, e1) = (faust_error(&p("t0.npy")), faust_error(&p("out.npy")));
+    run_ok(FLOW, [&p("s1.npz"), &p("s2.npz"), &p("c12.npy"), "--init", &p("t0.npy"), "--refine", "none", "-o", &p("outv.npy")]);
+    let (e0, e1, ev) = (faust_error(&p("t0.npy")), faust_error(&p("out.npy")), faust_error(&p("outv.npy")));
+    let m1 = fmcore::io::mesh::read_mesh(&std::fs::read(MESH0).unwrap(), MESH0).unwrap();
+    let m2 = fmcore::io::mesh::read_mesh(&std::fs::read(MESH1).unwrap(), MESH1).unwrap();
+    let (t0, out, outv) = (read_p2p(&dir.join("t0.npy")), read_p2p(&dir.join("out.npy")), read_p2p(&dir.join("outv.npy")));
+    let (s0, s1, sv) = (vertex_stretch(&m1, &m2, &t0), vertex_stretch(&m1, &m2, &out), vertex_stretch(&m1, &m2, &outv));
     let r: serde_json::Value = serde_json::from_slice(&dir.read("r.json")).unwrap();
     eprintln!(
-        "FAUST_r 000 <- 001: mean error {e0:.5} -> {e1:.5}; energy {:.4} -> {:.4} (realised {:.4}); edge stretch {} -> {}; {secs:.2} s",
-        r["energy_init"], r["energy"], r["energy_realised"], r["edge_stretch_init"], r["edge_stretch"]
+        "FAUST_r 000 <- 001: mean error {e0:.5} -> {e1:.5} (--refine none {ev:.5}); edge stretch {s0:.4} -> {s1:.4} (--refine none {sv:.4}); \
+energy {:.4} -> {:.4} (realised {:.4}); report stretch {} / {} / {}; {secs:.2} s under load",
+        r["energy_init"], r["energy"], r["energy_realised"], r["edge_stretch_init"], r["edge_stretch_advected"], r["edge_stretch"]
     );
     assert!(e1 <= e0, "{e0} -> {e1}");
-    assert!(r["energy_realised"].as_f64().unwrap() < r["energy_init"].as_f64().unwrap(), "{r}");
+    assert!(s1 < s0 - 0.02, "{s0} -> {s1}");
+    // The report's stretch of T0 is the one computed here.
+    assert!((r["edge_stretch_init"]["mean"].as_f64().unwrap() - s0).abs() < 1e-9 * s0, "{r}");
+    // --refine none is Algorithm 4 on the vertex map: it cannot undo T0's jitter.
+    assert!(ev <= e0 + 1e-3 && (sv - s0).abs() < 0.02, "{ev} {sv}");
 }

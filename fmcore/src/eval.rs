@@ -232,8 +232,90 @@ pub fn summarize(errors: &[f64], n_points: usize) -> Result<Summary> {
     Ok(Summary { n_pairs: n, mean, median, max: s[n - 1], thresholds, curve })
 }
 
+/// Distances of the vertex pairs `queries` (source, target), from a distance oracle called on
+/// batches of at most `batch` distinct sources (it returns an (n, s) matrix, column j for
+/// `sources[j]`). Each source is solved once.
+pub fn pair_distances<F>(queries: &[(usize, usize)], batch: usize, mut distances: F) -> Result<Vec<f64>>
+where
+    F: FnMut(&[usize]) -> Result<Mat<f64>>,
+{
+    let mut order: Vec<usize> = (0..queries.len()).collect();
+    order.sort_by_key(|&q| queries[q]);
+    let mut out = vec![0.0; queries.len()];
+    let mut sources: Vec<usize> = queries.iter().map(|q| q.0).collect();
+    sources.sort_unstable();
+    sources.dedup();
+    let mut at = 0;
+    for chunk in sources.chunks(batch.max(1)) {
+        let d = distances(chunk)?;
+        for (j, &src) in chunk.iter().enumerate() {
+            while at < order.len() && queries[order[at]].0 == src {
+                out[order[at]] = d[(queries[order[at]].1, j)];
+                at += 1;
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// pyFM's `continuity` of a vertex map `p2p_21` (`pyFM.eval.continuity`): over the edges (u, v)
+/// of shape 2, the mean of `d_1(p2p_21[u], p2p_21[v]) / d_2(u, v)`, with geodesic distances on
+/// both shapes (1 for an isometry; a map that tears raises it, one that collapses lowers it).
+/// `edges2` are shape 2's edges; `dist1` / `dist2` the distance oracles of the two shapes
+/// ([`pair_distances`]). Edges of zero length on shape 2 are skipped; returns (mean, edges used,
+/// edges whose image distance is infinite, counted in neither).
+pub fn continuity<F1, F2>(p2p_21: &[usize], edges2: &[(usize, usize)], batch: usize, dist1: F1, dist2: F2) -> Result<(f64, usize, usize)>
+where
+    F1: FnMut(&[usize]) -> Result<Mat<f64>>,
+    F2: FnMut(&[usize]) -> Result<Mat<f64>>,
+{
+    if let Some(&(u, v)) = edges2.iter().find(|&&(u, v)| u >= p2p_21.len() || v >= p2p_21.len()) {
+        return Err(FmError::input(format!("edge ({u}, {v}) of shape 2 out of range for a map of {} vertices", p2p_21.len())));
+    }
+    let q1: Vec<(usize, usize)> = edges2.iter().map(|&(u, v)| (p2p_21[u], p2p_21[v])).collect();
+    let d1 = pair_distances(&q1, batch, dist1)?;
+    let d2 = pair_distances(edges2, batch, dist2)?;
+    let (mut sum, mut used, mut inf) = (0.0, 0, 0);
+    for (a, b) in d1.iter().zip(&d2) {
+        if !(*b > 0.0 && b.is_finite()) {
+            continue;
+        }
+        if !a.is_finite() {
+            inf += 1;
+            continue;
+        }
+        sum += a / b;
+        used += 1;
+    }
+    if used == 0 {
+        return Err(FmError::input("shape 2 has no edge of positive geodesic length"));
+    }
+    Ok((sum / used as f64, used, inf))
+}
+
+/// The edges (u < v) of a triangle mesh, sorted.
+pub fn mesh_edges(faces: &[[usize; 3]]) -> Vec<(usize, usize)> {
+    let mut e: Vec<(usize, usize)> = faces.iter().flat_map(|f| (0..3).map(move |i| (f[i].min(f[(i + 1) % 3]), f[i].max(f[(i + 1) % 3])))).collect();
+    e.sort_unstable();
+    e.dedup();
+    e
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn continuity_on_a_path_with_exact_distances() {
+        // Shape 2 = shape 1 = a path 0-1-2-3 with unit spacing; distances |i - j| (exact).
+        let oracle = |n: usize| move |src: &[usize]| -> Result<Mat<f64>> { Ok(Mat::from_fn(n, src.len(), |i, j| (i as f64 - src[j] as f64).abs())) };
+        let edges = vec![(0, 1), (1, 2), (2, 3)];
+        let (c, used, inf) = super::continuity(&[0, 1, 2, 3], &edges, 2, oracle(4), oracle(4)).unwrap();
+        assert_eq!((c, used, inf), (1.0, 3, 0));
+        // A tear (3 -> 0) and a collapse (1 = 0): ratios 0, 2, 2 -> mean 4/3.
+        let (c, _, _) = super::continuity(&[0, 0, 2, 0], &edges, 1, oracle(4), oracle(4)).unwrap();
+        assert!((c - 4.0 / 3.0).abs() < 1e-15, "{c}");
+        assert!(super::continuity(&[0, 1], &edges, 2, oracle(4), oracle(4)).is_err());
+    }
+
     use super::*;
 
     /// A flat (nx x ny) grid of spacing h in the z = 0 plane: geodesics are Euclidean.

@@ -11,7 +11,16 @@
 //! edge: with e the unit edge direction, m the in-plane normal of the edge pointing out of t and
 //! m' the one pointing into the neighbour, `d' = <d, e> e + <d, m> m'` (a rotation about the edge,
 //! which keeps the length and the angle with the edge: a straight line of the unfolded strip).
-//! The walk stops on a boundary edge. Each crossing costs O(1), a walk O(faces crossed).
+//! Each crossing costs O(1), a walk O(faces crossed).
+//!
+//! **Boundaries.** Points never leave the mesh. When a walk reaches a boundary edge, the rest of
+//! the displacement loses its component normal to the edge and the point slides along the edge
+//! (`d' = <d, e> e`, the projection of the velocity onto the boundary tangent, so a trajectory
+//! pushed outwards follows the boundary with the tangential speed). At the end of the edge the
+//! walk goes on into the faces around that vertex as usual (into the interior if the direction
+//! points there, or onto the next boundary edge, where it is projected again). A point that can
+//! neither enter a face nor slide (a corner the direction points out of) stops there; so does a
+//! point pushed straight out of an edge (`<d, e> = 0`). On a closed mesh nothing changes.
 //!
 //! **The field at a point.** The face field `V` (piecewise constant) is made continuous before
 //! integrating: vertex values `V(v) = sum_{t ∋ v} A_t V_t / sum_{t ∋ v} A_t`, interpolated
@@ -39,6 +48,10 @@ pub struct SurfacePoint {
 
 /// Most face crossings of one walk (a guard against cycling around a vertex hit exactly).
 const MAX_CROSSINGS: usize = 100_000;
+
+/// Most exits in a row that move a point by nothing (turning around a vertex it sits on) before
+/// the walk stops there (a boundary corner it cannot leave in the direction of the walk).
+const MAX_STALLS: usize = 64;
 
 /// A face field on a mesh, ready for advection: the face adjacency and the vertex field.
 pub struct Advector<'a, 'g> {
@@ -170,9 +183,16 @@ impl<'a, 'g> Advector<'a, 'g> {
         let grads = self.geo.hat_gradients();
         let (mut t, mut b) = (p.face, p.bary);
         let mut d = self.project(t, d);
+        // The boundary edge of t the point slides along (its coordinate stays 0), and the number
+        // of exits in a row that moved the point by nothing.
+        let mut slide: Option<usize> = None;
+        let mut stalls = 0;
         for _ in 0..MAX_CROSSINGS {
             let g = grads[t];
-            let db = [dot(g[0], d), dot(g[1], d), dot(g[2], d)];
+            let mut db = [dot(g[0], d), dot(g[1], d), dot(g[2], d)];
+            if let Some(i) = slide {
+                db[i] = 0.0;
+            }
             let (mut s, mut exit) = (1.0, None);
             for i in 0..3 {
                 if db[i] < 0.0 {
@@ -190,13 +210,30 @@ impl<'a, 'g> Advector<'a, 'g> {
             };
             b[i] = 0.0;
             b = normalized(b);
-            let Some(t2) = self.nb[t][i] else {
+            stalls = if s > 0.0 { 0 } else { stalls + 1 };
+            if stalls > MAX_STALLS {
+                // Pinned at a corner: no face to enter and no boundary edge to slide along.
                 return SurfacePoint { face: t, bary: b };
-            };
+            }
             let rest = scale(1.0 - s, d);
             let f = mesh.faces[t];
             let (vj, vk) = (f[(i + 1) % 3], f[(i + 2) % 3]);
             let (pj, pk, pi) = (mesh.vertices[vj], mesh.vertices[vk], mesh.vertices[f[i]]);
+            let Some(t2) = self.nb[t][i] else {
+                // A boundary edge: drop the normal part of the rest and slide along the edge.
+                let el = norm(sub(pk, pj));
+                if !(el > 0.0) {
+                    return SurfacePoint { face: t, bary: b };
+                }
+                let e = scale(1.0 / el, sub(pk, pj));
+                d = scale(dot(rest, e), e);
+                if !(norm(d) > 0.0) {
+                    return SurfacePoint { face: t, bary: b };
+                }
+                slide = Some(i);
+                continue;
+            };
+            slide = None;
             let f2 = mesh.faces[t2];
             let Some(q) = f2.iter().copied().find(|&u| u != vj && u != vk) else {
                 return SurfacePoint { face: t, bary: b };
@@ -278,6 +315,12 @@ impl<'a, 'g> Advector<'a, 'g> {
         use rayon::prelude::*;
         starts.par_iter().map(|&v| Ok(self.advect(&self.start_at_vertex(v)?, time, steps))).collect()
     }
+
+    /// Every surface point in `starts` advected for `time` ([`Self::advect`]), in parallel.
+    pub fn advect_points(&self, starts: &[SurfacePoint], time: f64, steps: usize) -> Vec<SurfacePoint> {
+        use rayon::prelude::*;
+        starts.par_iter().map(|p| self.advect(p, time, steps)).collect()
+    }
 }
 
 fn normalized(b: [f64; 3]) -> [f64; 3] {
@@ -310,6 +353,31 @@ mod tests {
         let want = [p0[0] + 1.7 * v[0][0], p0[1] + 1.7 * v[0][1], p0[2]];
         let err = norm(sub(x, want));
         assert!(err < 1e-12 * w, "{err}");
+    }
+
+    #[test]
+    fn points_slide_along_the_boundary_of_a_square() {
+        // The unit square, a constant field V = (0.3, 0.15): the velocity projected onto the
+        // boundary tangent moves each coordinate independently until it reaches 1, so at time T
+        // the exact point is (min(x0 + 0.3 T, 1), min(y0 + 0.15 T, 1)) (corners stop both).
+        let m = grid(10, 10);
+        let geo = Geometry::new(&m);
+        let v = vec![[0.3, 0.15, 0.0]; m.n_faces()];
+        let adv = Advector::new(&geo, &v).unwrap();
+        let n = m.n_vertices();
+        let time = 2.0;
+        let pts = adv.advect_vertices(&(0..n).collect::<Vec<_>>(), time, 8).unwrap();
+        let (mut worst, mut on_right, mut in_corner) = (0.0f64, 0, 0);
+        for (p, q) in m.vertices.iter().zip(&pts) {
+            assert!(q.bary.iter().all(|&b| (0.0..=1.0).contains(&b)) && (q.bary.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{q:?}");
+            let want = [(p[0] + 0.3 * time).min(1.0), (p[1] + 0.15 * time).min(1.0), 0.0];
+            worst = worst.max(norm(sub(adv.position(q), want)));
+            on_right += usize::from(want[0] == 1.0 && want[1] < 1.0);
+            in_corner += usize::from(want == [1.0, 1.0, 0.0]);
+        }
+        eprintln!("square: worst error {worst:.2e}; {on_right} points slid up the right edge, {in_corner} stopped in the corner");
+        assert!(on_right > 20 && in_corner > 5, "{on_right} {in_corner}");
+        assert!(worst < 1e-9, "{worst}");
     }
 
     #[test]

@@ -59,6 +59,12 @@ struct Args {
     /// Number of points of the cumulative curve over [0, 0.25].
     #[arg(long, default_value_t = eval::CURVE_POINTS)]
     points: usize,
+    /// Also pyFM's `continuity` of the map (pyFM.eval.continuity): the mean over the edges (u, v) of
+    /// shape 2 of d1(p2p[u], p2p[v]) / d2(u, v), both geodesic (heat method); 1 for an isometry,
+    /// above it when the map tears or jitters, below when it collapses. MESH2: shape 2's mesh (or
+    /// an fm-eigs .npz that stores it).
+    #[arg(long, value_name = "MESH2")]
+    continuity: Option<String>,
     /// Geodesic sources solved at once (memory n1 x batch doubles).
     #[arg(long, default_value_t = 256)]
     batch: usize,
@@ -89,6 +95,9 @@ struct Report {
     sqrt_area: f64,
     #[serde(flatten)]
     summary: eval::Summary,
+    /// With --continuity: pyFM's continuity and the edges it averages.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    continuity: Option<serde_json::Value>,
     seconds: f64,
 }
 
@@ -98,7 +107,7 @@ fn main() {
 
 fn body(a: &Args) -> Result<()> {
     if a.gt.is_empty() {
-        if a.gt_format.is_some() || a.output.is_some() || a.per_vertex.is_some() {
+        if a.gt_format.is_some() || a.output.is_some() || a.per_vertex.is_some() || a.continuity.is_some() {
             return Err(FmError::usage("evaluation needs --gt (identity, an index file or two .vts files)"));
         }
         let png = a.plot.as_deref().ok_or_else(|| {
@@ -165,6 +174,28 @@ fn body(a: &Args) -> Result<()> {
         }
         errors
     };
+    let continuity = match &a.continuity {
+        None => None,
+        Some(path) => {
+            let mesh2 = read_mesh1(path)?;
+            mesh2.validate().map_err(|e| e.context(display_name(path)))?;
+            if mesh2.n_vertices() != n2 {
+                return Err(FmError::input(format!("{}: {} vertices but the map has {n2} entries", display_name(path), mesh2.n_vertices())));
+            }
+            if unmatched.iter().any(|&u| u) {
+                return Err(FmError::input(format!("{}: --continuity needs a complete map (it has unmatched -1 entries)", display_name(map_path))));
+            }
+            let edges = eval::mesh_edges(&mesh2.faces);
+            let geo1 = HeatGeodesic::new(&mesh).map_err(|e| e.context(display_name(mesh_path)))?;
+            let geo2 = HeatGeodesic::new(&mesh2).map_err(|e| e.context(display_name(path)))?;
+            progress.update("continuity");
+            let (mean, used, inf) = eval::continuity(&p2p, &edges, a.batch, |s| Ok(geo1.distances(s)), |s| Ok(geo2.distances(s)))?;
+            if inf > 0 {
+                fmtools::warn(TOOL, a.common.quiet, &format!("continuity: {inf} edge(s) mapped across components of mesh 1 left out"));
+            }
+            Some(serde_json::json!({"mean": mean, "n_edges": used, "n_infinite": inf, "mesh2": path}))
+        }
+    };
     progress.done();
     let summary = eval::summarize(&errors, a.points)?;
     let label = a.label.clone().unwrap_or_else(|| file_label(map_path));
@@ -185,6 +216,7 @@ fn body(a: &Args) -> Result<()> {
         n_unmatched,
         sqrt_area,
         summary,
+        continuity,
         seconds: t0.elapsed().as_secs_f64(),
     };
     // The report, the per-pair errors and the plot are one transaction.

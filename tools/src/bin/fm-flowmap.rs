@@ -4,12 +4,18 @@
 
 use clap::Parser;
 use fmcore::error::{FmError, Result};
-use fmcore::fmap::flow::{self, FitOptions, FlowOptions};
+use fmcore::fmap::flow::{self, FitOptions, FlowOptions, Refine};
 use fmcore::io::npy::{npy_f64, npy_i64, NpzOut};
 use fmcore::PointMap;
 use fmtools::{check_outputs, display_name, read_fmap_for, read_index_vec, read_spectra_pair, warn, CommonArgs, Outputs};
 
 const TOOL: &str = "fm-flowmap";
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum RefineArg {
+    Precise,
+    None,
+}
 
 #[derive(Parser, Debug)]
 #[command(
@@ -21,13 +27,22 @@ Given C12 (k2 x k1, functions on shape 1 -> shape 2) and an initial map T0 (p2p_
 V = sum_i a_i V_i on shape 1 in the basis (grad phi_1, n x grad phi_1, grad phi_2, ...) (the first B fields) \
 minimising ||C_T0 exp(D_V) - C12||_F^2 by L-BFGS (exp(D_V) is the functional map of the time-1 flow of V, and \
 the map phi o T0 has the functional map C_T0 exp(D_V)). Each image point T0(y) is then advected along V for \
-t in [0, 1] by RK4 on the surface of shape 1 (walking across faces), which gives for every vertex of shape 2 a \
-point on shape 1 (face, barycentric coordinates) and its nearest vertex (the output p2p_21).",
+t in [0, 1] by RK4 on the surface of shape 1 (walking across faces; on a boundary edge the point slides along \
+the boundary), which gives for every vertex of shape 2 a point on shape 1 (face, barycentric coordinates) and its \
+nearest vertex (the output p2p_21).\n\n\
+Refinement (--refine). The flow is a diffeomorphism of shape 1, so phi o T0 keeps every jump of T0: a vertex \
+map from nearest neighbours in the spectral embedding (fm-p2p) jitters from vertex to vertex, and at ZoomOut's \
+fixed point (C12 ~ C_T0) the flow has nothing to move. With --refine precise (the default) each advected point \
+is replaced by the point of a face around its nearest vertex whose embedding sum_c b_c (Phi1 C12^T)[v_c] is \
+nearest to Phi2[y] (barycentric projection), then rounded to the nearest corner; --refine none keeps the \
+advected points (Algorithm 4 as printed; with C12 = C_T0 the output is then T0).",
     after_help = "Examples:\n  \
 fm-flowmap s1.npz s2.npz C12.npy --init p2p_21.npy -o p2p_flow.npy --bary-out bary.npz --report flow.json\n\n\
 S1 and S2 are fm-eigs spectra; S1 must store its mesh (vertices, faces) and at least max(k1, 1 + ceil(B/2)) \
 eigenpairs. Outputs: P21.npy (n2,) int64; --bary-out .npz with faces (n2,) int64 and bary (n2, 3) float64; \
---report JSON (energies, iterations, coefficients, times, edge stretch of T0 and of the result). np.load."
+--report JSON (energies, iterations, coefficients, times, the mean and 95th percentile of the edge stretch \
+|T(u) - T(v)| / |u - v| over the edges of shape 2 for T0, for the start points and for the result; pyFM's \
+geodesic `continuity` of a vertex map: fm-eval --continuity). np.load."
 )]
 struct Args {
     /// Spectrum of shape 1 (fm-eigs .npz with its mesh).
@@ -45,6 +60,11 @@ struct Args {
     /// RK4 steps of the advection.
     #[arg(long, default_value_t = 20, value_name = "N")]
     steps: usize,
+    /// What is done with each advected point before rounding: `precise` = replace it by the point
+    /// of a face around its nearest vertex whose spectral embedding (Phi1 C12^T) is nearest to y's
+    /// (barycentric projection), `none` = keep it (Algorithm 4 as printed).
+    #[arg(long, value_enum, default_value_t = RefineArg::Precise, value_name = "R")]
+    refine: RefineArg,
     /// Most L-BFGS iterations.
     #[arg(long, default_value_t = 200, value_name = "N")]
     iters: usize,
@@ -91,7 +111,11 @@ fn body(a: &Args) -> Result<()> {
     let t0 = PointMap::from_i64(&raw, s1.n(), Some(s2.n()))
         .map_err(|e| e.context(display_name(&a.init)))?
         .into_vec();
-    let opts = FlowOptions { basis: a.basis, steps: a.steps, fit: FitOptions { max_iters: a.iters, ..FitOptions::default() } };
+    let refine = match a.refine {
+        RefineArg::Precise => Refine::Precise,
+        RefineArg::None => Refine::None,
+    };
+    let opts = FlowOptions { basis: a.basis, steps: a.steps, refine, fit: FitOptions { max_iters: a.iters, ..FitOptions::default() } };
     let out = flow::flow_map(mesh1, s1.evecs.as_ref(), s2.evecs.as_ref(), &s2.mass, c12.as_ref(), &t0, &opts).map_err(|e| e.context(name1))?;
     if !out.fit.converged {
         warn(TOOL, a.common.quiet, &format!("L-BFGS stopped after {} iterations without converging", out.fit.iters));
@@ -108,6 +132,14 @@ fn body(a: &Args) -> Result<()> {
                 flow::edge_stretch(m2, imgs).ok().map(|(mean, p95)| serde_json::json!({"mean": mean, "p95": p95}))
             };
             let init_pos: Vec<[f64; 3]> = t0.iter().map(|&v| mesh1.vertices[v]).collect();
+            let adv_pos: Vec<[f64; 3]> = out
+                .advected
+                .iter()
+                .map(|p| {
+                    let f = mesh1.faces[p.face];
+                    [0, 1, 2].map(|d| (0..3).map(|c| p.bary[c] * mesh1.vertices[f[c]][d]).sum())
+                })
+                .collect();
             let moved: Vec<f64> = init_pos.iter().zip(&out.positions).map(|(p, q)| fmcore::shape::mesh::norm(fmcore::shape::mesh::sub(*p, *q))).collect();
             Some(serde_json::json!({
                 "k1": k1, "k2": c12.nrows(), "basis": a.basis, "steps": a.steps,
@@ -116,7 +148,8 @@ fn body(a: &Args) -> Result<()> {
                 "coeffs": out.fit.a,
                 "mean_displacement": moved.iter().sum::<f64>() / moved.len().max(1) as f64,
                 "changed_vertices": out.p2p_21.iter().zip(&t0).filter(|(a, b)| a != b).count(),
-                "edge_stretch_init": stretch(&init_pos), "edge_stretch": stretch(&out.positions),
+                "refine": format!("{:?}", a.refine).to_lowercase(),
+                "edge_stretch_init": stretch(&init_pos), "edge_stretch_advected": stretch(&adv_pos), "edge_stretch": stretch(&out.positions),
                 "seconds_fit": out.fit_seconds, "seconds_advect": out.advect_seconds,
             }))
         }
