@@ -159,3 +159,31 @@ fn bad_inputs_fail_with_one_line() {
     fails_with(&["--plot", d.join("x.png").to_str().unwrap(), bad_json.to_str().unwrap()], "not an fm-eval report");
     assert!(!d.join("x.png").exists());
 }
+
+#[test]
+fn continuity_is_one_for_the_identity_and_zero_for_a_collapse() {
+    let d = tmpdir("continuity");
+    let mesh = grid_off(&d, NX, NY, H);
+    let n = (NX * NY) as i64;
+    let m = mesh.to_str().unwrap();
+    let cont = |map: &[i64], name: &str| -> serde_json::Value {
+        let p = write_ints(&d, name, map);
+        let (code, out, err) = run_code(BIN, &[m, p.to_str().unwrap(), "--gt", "identity", "--continuity", m]);
+        assert_eq!(code, 0, "{err}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        v["continuity"].clone()
+    };
+    // The identity: every edge keeps its geodesic length.
+    let c = cont(&(0..n).collect::<Vec<_>>(), "id.txt");
+    let edges = (NX - 1) * NY + NX * (NY - 1) + (NX - 1) * (NY - 1);
+    assert_eq!(c["n_edges"].as_u64(), Some(edges as u64), "{c}");
+    assert!((c["mean"].as_f64().unwrap() - 1.0).abs() < 1e-9, "{c}");
+    // Everything onto one vertex: every image edge has length 0.
+    let c = cont(&vec![3; n as usize], "one.txt");
+    assert_eq!(c["mean"].as_f64(), Some(0.0), "{c}");
+    // Shape 2's mesh must have one vertex per map entry.
+    let d2 = tmpdir("continuity-small");
+    let small = grid_off(&d2, 3, 3, H);
+    let p = write_ints(&d, "id2.txt", &(0..n).collect::<Vec<_>>());
+    fails_with(&[m, p.to_str().unwrap(), "--gt", "identity", "--continuity", small.to_str().unwrap()], "9 vertices but the map has 63 entries");
+}

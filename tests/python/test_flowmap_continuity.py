@@ -58,10 +58,12 @@ def maps(tmp_path_factory):
     return d
 
 
-def error(d, name):
+def evaluate(d, name):
+    """fm-eval's (geodesic error, continuity) of a map."""
     r = run([tool("fm-eval"), str(FR / f"{A}.off"), str(d / name), "--gt", str(FR / "corres" / f"{A}.vts"),
-             str(FR / "corres" / f"{B}.vts"), "-q"])
-    return json.loads(r.stdout)["mean"]
+             str(FR / "corres" / f"{B}.vts"), "--continuity", str(FR / f"{B}.off"), "-q"])
+    rep = json.loads(r.stdout)
+    return rep["mean"], rep["continuity"]["mean"]
 
 
 def test_error_not_worse_and_more_continuous(maps):
@@ -75,8 +77,11 @@ def test_error_not_worse_and_more_continuous(maps):
     t0, flow = np.load(maps / "t0.npy"), np.load(maps / "flow.npy")
     assert flow.shape == t0.shape == (len(V2),) and flow.min() >= 0 and flow.max() < len(V1)
     c0, c1 = continuity(t0, D1, D2, E), continuity(flow, D1, D2, E)
-    e0, e1 = error(maps, "t0.npy"), error(maps, "flow.npy")
-    print(f"error {e0:.5f} -> {e1:.5f}; pyFM continuity {c0:.4f} -> {c1:.4f}; {np.sum(flow != t0)} vertices changed")
+    (e0, f0), (e1, f1) = evaluate(maps, "t0.npy"), evaluate(maps, "flow.npy")
+    print(f"error {e0:.5f} -> {e1:.5f}; pyFM continuity {c0:.4f} -> {c1:.4f} (fm-eval {f0:.4f} -> {f1:.4f}); "
+          f"{np.sum(flow != t0)} vertices changed")
+    # fm-eval --continuity is the same quantity (its own heat method): within 0.3 %.
+    assert abs(f0 - c0) < 3e-3 * c0 and abs(f1 - c1) < 3e-3 * c1, (c0, f0, c1, f1)
     # No tolerance: the flow's map must be at least as accurate as T0.
     assert e1 <= e0, (e0, e1)
     # pyFM's measure is 1 for an isometry; T0 (nearest neighbours in the embedding) jitters

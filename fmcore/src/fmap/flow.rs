@@ -467,6 +467,33 @@ mod tests {
     }
 
     #[test]
+    fn precise_points_recover_points_inside_faces() {
+        // Embedding = the plane coordinates of a flat grid: the precise point of a query is the
+        // query itself whenever it lies in a face around its nearest vertex (exact truth), and the
+        // nearest point of that one-ring otherwise.
+        let m = crate::shape::primitives::grid(8, 8);
+        let e1 = Mat::from_fn(m.n_vertices(), 2, |i, j| m.vertices[i][j]);
+        let q: Vec<[f64; 2]> = (0..40).map(|i| [0.05 + 0.9 * ((i as f64 * 0.618) % 1.0), 0.05 + 0.9 * ((i as f64 * 0.377) % 1.0)]).collect();
+        let e2 = Mat::from_fn(q.len(), 2, |i, j| q[i][j]);
+        let near: Vec<usize> = q
+            .iter()
+            .map(|x| (0..m.n_vertices()).min_by(|&a, &b| {
+                let d = |v: usize| (m.vertices[v][0] - x[0]).powi(2) + (m.vertices[v][1] - x[1]).powi(2);
+                d(a).total_cmp(&d(b))
+            }).unwrap())
+            .collect();
+        let pts = precise_points(&m, e1.as_ref(), e2.as_ref(), &near).unwrap();
+        for (p, x) in pts.iter().zip(&q) {
+            let f = m.faces[p.face];
+            let y = [0, 1].map(|d| (0..3).map(|c| p.bary[c] * m.vertices[f[c]][d]).sum::<f64>());
+            assert!(p.bary.iter().all(|&b| b >= 0.0) && (p.bary.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            assert!((y[0] - x[0]).abs() < 1e-12 && (y[1] - x[1]).abs() < 1e-12, "{x:?} -> {y:?}");
+        }
+        // Out-of-range vertices are an input error.
+        assert!(precise_points(&m, e1.as_ref(), e2.as_ref(), &vec![m.n_vertices(); q.len()]).is_err());
+    }
+
+    #[test]
     fn rotation_of_the_sphere_is_recovered() {
         let m = icosphere(4);
         let lap = laplacian(&m, MassKind::Barycentric).unwrap();

@@ -332,6 +332,7 @@ fn normalized(b: [f64; 3]) -> [f64; 3] {
 mod tests {
     use super::*;
     use crate::operators::vector_field::rotation_field;
+    use crate::shape::mesh::Mesh;
     use crate::shape::primitives::{grid, icosphere};
 
     #[test]
@@ -378,6 +379,88 @@ mod tests {
         eprintln!("square: worst error {worst:.2e}; {on_right} points slid up the right edge, {in_corner} stopped in the corner");
         assert!(on_right > 20 && in_corner > 5, "{on_right} {in_corner}");
         assert!(worst < 1e-9, "{worst}");
+    }
+
+    /// The upper unit hemisphere: icosphere(4) vertices with z >= 0, the boundary vertices moved
+    /// onto the equator circle.
+    fn hemisphere() -> Mesh {
+        let s = icosphere(4);
+        let kept: Vec<usize> = (0..s.n_vertices()).filter(|&i| s.vertices[i][2] >= -1e-9).collect();
+        let mut m = s.submesh(&kept);
+        let mut count: HashMap<(usize, usize), usize> = HashMap::new();
+        for f in &m.faces {
+            for i in 0..3 {
+                let (a, b) = (f[i], f[(i + 1) % 3]);
+                *count.entry((a.min(b), a.max(b))).or_default() += 1;
+            }
+        }
+        for (&(a, b), &c) in &count {
+            if c == 1 {
+                for v in [a, b] {
+                    let p = m.vertices[v];
+                    let r = (p[0] * p[0] + p[1] * p[1]).sqrt();
+                    m.vertices[v] = [p[0] / r, p[1] / r, 0.0];
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn trajectories_slide_along_the_rim_of_a_hemisphere() {
+        // V = a x x with the tilted axis a = (sin 0.6, 0, cos 0.6): on the rim x = (cos th, sin th, 0)
+        // it is (-cos 0.6 sin th, cos 0.6 cos th, sin 0.6 sin th), pushed out of the hemisphere where
+        // sin th < 0; the projected flow slides there with th' = cos 0.6. Reference: the exact
+        // rotation in 20000 small steps, each projected back onto the equator when it leaves z >= 0.
+        let m = hemisphere();
+        let geo = Geometry::new(&m);
+        assert!(geo.face_normals().iter().zip(&m.faces).all(|(nrm, f)| dot(*nrm, m.vertices[f[0]]) > 0.0));
+        let al = 0.6f64;
+        let axis = [al.sin(), 0.0, al.cos()];
+        let v = rotation_field(&geo, axis).unwrap();
+        let adv = Advector::new(&geo, &v).unwrap();
+        let time = 1.5;
+        let n = m.n_vertices();
+        let pts = adv.advect_vertices(&(0..n).collect::<Vec<_>>(), time, 30).unwrap();
+        let rot = |x: [f64; 3], t: f64| {
+            // Rodrigues: rotation by t about the unit axis.
+            let (c, s) = (t.cos(), t.sin());
+            let ax = cross(axis, x);
+            let d = dot(axis, x);
+            [0, 1, 2].map(|i| c * x[i] + s * ax[i] + (1.0 - c) * d * axis[i])
+        };
+        let steps = 20000;
+        let h = time / steps as f64;
+        let (mut sum, mut slid, mut worst_z) = (0.0, 0, 0.0f64);
+        for (p, q) in m.vertices.iter().zip(&pts) {
+            let mut x = *p;
+            let mut on_rim_since = None;
+            for k in 0..steps {
+                x = rot(x, h);
+                if x[2] < 0.0 {
+                    let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
+                    x = [x[0] / r, x[1] / r, 0.0];
+                    on_rim_since.get_or_insert(k);
+                } else if x[2] > 0.0 {
+                    on_rim_since = None;
+                }
+            }
+            let y = adv.position(q);
+            assert!(q.bary.iter().all(|&b| b >= 0.0) && (q.bary.iter().sum::<f64>() - 1.0).abs() < 1e-12 && y[2] >= -1e-12, "{q:?}");
+            sum += norm(sub(y, x));
+            // Points that have slid along the rim for at least 0.2 and are still pushed out end on
+            // the mesh's boundary (z = 0 exactly there).
+            if on_rim_since.is_some_and(|k| (steps - k) as f64 * h > 0.2) && x[1] < -0.2 {
+                slid += 1;
+                worst_z = worst_z.max(y[2]);
+            }
+        }
+        let mean = sum / n as f64;
+        let edge = geo.mean_edge_length();
+        eprintln!("hemisphere: mean error {mean:.2e} (edge {edge:.2e}); {slid} points slid along the rim, worst height {worst_z:.1e}");
+        assert!(slid > 20, "{slid}");
+        assert!(worst_z < 1e-9, "{worst_z}");
+        assert!(mean < 0.1 * edge, "{mean}");
     }
 
     #[test]
