@@ -11,7 +11,16 @@
 //! edge: with e the unit edge direction, m the in-plane normal of the edge pointing out of t and
 //! m' the one pointing into the neighbour, `d' = <d, e> e + <d, m> m'` (a rotation about the edge,
 //! which keeps the length and the angle with the edge: a straight line of the unfolded strip).
-//! The walk stops on a boundary edge. Each crossing costs O(1), a walk O(faces crossed).
+//! Each crossing costs O(1), a walk O(faces crossed).
+//!
+//! **Boundaries.** Points never leave the mesh. When a walk reaches a boundary edge, the rest of
+//! the displacement loses its component normal to the edge and the point slides along the edge
+//! (`d' = <d, e> e`, the projection of the velocity onto the boundary tangent, so a trajectory
+//! pushed outwards follows the boundary with the tangential speed). At the end of the edge the
+//! walk goes on into the faces around that vertex as usual (into the interior if the direction
+//! points there, or onto the next boundary edge, where it is projected again). A point that can
+//! neither enter a face nor slide (a corner the direction points out of) stops there; so does a
+//! point pushed straight out of an edge (`<d, e> = 0`). On a closed mesh nothing changes.
 //!
 //! **The field at a point.** The face field `V` (piecewise constant) is made continuous before
 //! integrating: vertex values `V(v) = sum_{t ∋ v} A_t V_t / sum_{t ∋ v} A_t`, interpolated
@@ -39,6 +48,10 @@ pub struct SurfacePoint {
 
 /// Most face crossings of one walk (a guard against cycling around a vertex hit exactly).
 const MAX_CROSSINGS: usize = 100_000;
+
+/// Most exits in a row that move a point by nothing (turning around a vertex it sits on) before
+/// the walk stops there (a boundary corner it cannot leave in the direction of the walk).
+const MAX_STALLS: usize = 64;
 
 /// A face field on a mesh, ready for advection: the face adjacency and the vertex field.
 pub struct Advector<'a, 'g> {
@@ -170,9 +183,16 @@ impl<'a, 'g> Advector<'a, 'g> {
         let grads = self.geo.hat_gradients();
         let (mut t, mut b) = (p.face, p.bary);
         let mut d = self.project(t, d);
+        // The boundary edge of t the point slides along (its coordinate stays 0), and the number
+        // of exits in a row that moved the point by nothing.
+        let mut slide: Option<usize> = None;
+        let mut stalls = 0;
         for _ in 0..MAX_CROSSINGS {
             let g = grads[t];
-            let db = [dot(g[0], d), dot(g[1], d), dot(g[2], d)];
+            let mut db = [dot(g[0], d), dot(g[1], d), dot(g[2], d)];
+            if let Some(i) = slide {
+                db[i] = 0.0;
+            }
             let (mut s, mut exit) = (1.0, None);
             for i in 0..3 {
                 if db[i] < 0.0 {
@@ -190,13 +210,30 @@ impl<'a, 'g> Advector<'a, 'g> {
             };
             b[i] = 0.0;
             b = normalized(b);
-            let Some(t2) = self.nb[t][i] else {
+            stalls = if s > 0.0 { 0 } else { stalls + 1 };
+            if stalls > MAX_STALLS {
+                // Pinned at a corner: no face to enter and no boundary edge to slide along.
                 return SurfacePoint { face: t, bary: b };
-            };
+            }
             let rest = scale(1.0 - s, d);
             let f = mesh.faces[t];
             let (vj, vk) = (f[(i + 1) % 3], f[(i + 2) % 3]);
             let (pj, pk, pi) = (mesh.vertices[vj], mesh.vertices[vk], mesh.vertices[f[i]]);
+            let Some(t2) = self.nb[t][i] else {
+                // A boundary edge: drop the normal part of the rest and slide along the edge.
+                let el = norm(sub(pk, pj));
+                if !(el > 0.0) {
+                    return SurfacePoint { face: t, bary: b };
+                }
+                let e = scale(1.0 / el, sub(pk, pj));
+                d = scale(dot(rest, e), e);
+                if !(norm(d) > 0.0) {
+                    return SurfacePoint { face: t, bary: b };
+                }
+                slide = Some(i);
+                continue;
+            };
+            slide = None;
             let f2 = mesh.faces[t2];
             let Some(q) = f2.iter().copied().find(|&u| u != vj && u != vk) else {
                 return SurfacePoint { face: t, bary: b };
@@ -278,6 +315,12 @@ impl<'a, 'g> Advector<'a, 'g> {
         use rayon::prelude::*;
         starts.par_iter().map(|&v| Ok(self.advect(&self.start_at_vertex(v)?, time, steps))).collect()
     }
+
+    /// Every surface point in `starts` advected for `time` ([`Self::advect`]), in parallel.
+    pub fn advect_points(&self, starts: &[SurfacePoint], time: f64, steps: usize) -> Vec<SurfacePoint> {
+        use rayon::prelude::*;
+        starts.par_iter().map(|p| self.advect(p, time, steps)).collect()
+    }
 }
 
 fn normalized(b: [f64; 3]) -> [f64; 3] {
@@ -289,6 +332,7 @@ fn normalized(b: [f64; 3]) -> [f64; 3] {
 mod tests {
     use super::*;
     use crate::operators::vector_field::rotation_field;
+    use crate::shape::mesh::Mesh;
     use crate::shape::primitives::{grid, icosphere};
 
     #[test]
@@ -310,6 +354,113 @@ mod tests {
         let want = [p0[0] + 1.7 * v[0][0], p0[1] + 1.7 * v[0][1], p0[2]];
         let err = norm(sub(x, want));
         assert!(err < 1e-12 * w, "{err}");
+    }
+
+    #[test]
+    fn points_slide_along_the_boundary_of_a_square() {
+        // The unit square, a constant field V = (0.3, 0.15): the velocity projected onto the
+        // boundary tangent moves each coordinate independently until it reaches 1, so at time T
+        // the exact point is (min(x0 + 0.3 T, 1), min(y0 + 0.15 T, 1)) (corners stop both).
+        let m = grid(10, 10);
+        let geo = Geometry::new(&m);
+        let v = vec![[0.3, 0.15, 0.0]; m.n_faces()];
+        let adv = Advector::new(&geo, &v).unwrap();
+        let n = m.n_vertices();
+        let time = 2.0;
+        let pts = adv.advect_vertices(&(0..n).collect::<Vec<_>>(), time, 8).unwrap();
+        let (mut worst, mut on_right, mut in_corner) = (0.0f64, 0, 0);
+        for (p, q) in m.vertices.iter().zip(&pts) {
+            assert!(q.bary.iter().all(|&b| (0.0..=1.0).contains(&b)) && (q.bary.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{q:?}");
+            let want = [(p[0] + 0.3 * time).min(1.0), (p[1] + 0.15 * time).min(1.0), 0.0];
+            worst = worst.max(norm(sub(adv.position(q), want)));
+            on_right += usize::from(want[0] == 1.0 && want[1] < 1.0);
+            in_corner += usize::from(want == [1.0, 1.0, 0.0]);
+        }
+        eprintln!("square: worst error {worst:.2e}; {on_right} points slid up the right edge, {in_corner} stopped in the corner");
+        assert!(on_right > 20 && in_corner > 5, "{on_right} {in_corner}");
+        assert!(worst < 1e-9, "{worst}");
+    }
+
+    /// The upper unit hemisphere: icosphere(4) vertices with z >= 0, the boundary vertices moved
+    /// onto the equator circle.
+    fn hemisphere() -> Mesh {
+        let s = icosphere(4);
+        let kept: Vec<usize> = (0..s.n_vertices()).filter(|&i| s.vertices[i][2] >= -1e-9).collect();
+        let mut m = s.submesh(&kept);
+        let mut count: HashMap<(usize, usize), usize> = HashMap::new();
+        for f in &m.faces {
+            for i in 0..3 {
+                let (a, b) = (f[i], f[(i + 1) % 3]);
+                *count.entry((a.min(b), a.max(b))).or_default() += 1;
+            }
+        }
+        for (&(a, b), &c) in &count {
+            if c == 1 {
+                for v in [a, b] {
+                    let p = m.vertices[v];
+                    let r = (p[0] * p[0] + p[1] * p[1]).sqrt();
+                    m.vertices[v] = [p[0] / r, p[1] / r, 0.0];
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn trajectories_slide_along_the_rim_of_a_hemisphere() {
+        // V = a x x with the tilted axis a = (sin 0.6, 0, cos 0.6): on the rim x = (cos th, sin th, 0)
+        // it is (-cos 0.6 sin th, cos 0.6 cos th, sin 0.6 sin th), pushed out of the hemisphere where
+        // sin th < 0; the projected flow slides there with th' = cos 0.6. Reference: the exact
+        // rotation in 20000 small steps, each projected back onto the equator when it leaves z >= 0.
+        let m = hemisphere();
+        let geo = Geometry::new(&m);
+        assert!(geo.face_normals().iter().zip(&m.faces).all(|(nrm, f)| dot(*nrm, m.vertices[f[0]]) > 0.0));
+        let al = 0.6f64;
+        let axis = [al.sin(), 0.0, al.cos()];
+        let v = rotation_field(&geo, axis).unwrap();
+        let adv = Advector::new(&geo, &v).unwrap();
+        let time = 1.5;
+        let n = m.n_vertices();
+        let pts = adv.advect_vertices(&(0..n).collect::<Vec<_>>(), time, 30).unwrap();
+        let rot = |x: [f64; 3], t: f64| {
+            // Rodrigues: rotation by t about the unit axis.
+            let (c, s) = (t.cos(), t.sin());
+            let ax = cross(axis, x);
+            let d = dot(axis, x);
+            [0, 1, 2].map(|i| c * x[i] + s * ax[i] + (1.0 - c) * d * axis[i])
+        };
+        let steps = 20000;
+        let h = time / steps as f64;
+        let (mut sum, mut slid, mut worst_z) = (0.0, 0, 0.0f64);
+        for (p, q) in m.vertices.iter().zip(&pts) {
+            let mut x = *p;
+            let mut on_rim_since = None;
+            for k in 0..steps {
+                x = rot(x, h);
+                if x[2] < 0.0 {
+                    let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
+                    x = [x[0] / r, x[1] / r, 0.0];
+                    on_rim_since.get_or_insert(k);
+                } else if x[2] > 0.0 {
+                    on_rim_since = None;
+                }
+            }
+            let y = adv.position(q);
+            assert!(q.bary.iter().all(|&b| b >= 0.0) && (q.bary.iter().sum::<f64>() - 1.0).abs() < 1e-12 && y[2] >= -1e-12, "{q:?}");
+            sum += norm(sub(y, x));
+            // Points that have slid along the rim for at least 0.2 and are still pushed out end on
+            // the mesh's boundary (z = 0 exactly there).
+            if on_rim_since.is_some_and(|k| (steps - k) as f64 * h > 0.2) && x[1] < -0.2 {
+                slid += 1;
+                worst_z = worst_z.max(y[2]);
+            }
+        }
+        let mean = sum / n as f64;
+        let edge = geo.mean_edge_length();
+        eprintln!("hemisphere: mean error {mean:.2e} (edge {edge:.2e}); {slid} points slid along the rim, worst height {worst_z:.1e}");
+        assert!(slid > 20, "{slid}");
+        assert!(worst_z < 1e-9, "{worst_z}");
+        assert!(mean < 0.1 * edge, "{mean}");
     }
 
     #[test]
