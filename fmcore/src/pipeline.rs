@@ -108,9 +108,9 @@ pub struct Matched {
     pub c12: Mat<f64>,
     pub p2p_21: Vec<usize>,
     /// Which initial map won ("solve" or a sign pattern), with each refined map's orientation
-    /// agreement (isometric preset; empty otherwise).
+    /// agreement and selection score, best first (isometric preset; empty otherwise).
     pub chosen: String,
-    pub refined: Vec<(String, f64)>,
+    pub refined: Vec<(String, f64, f64)>,
     /// Seconds per stage, in order.
     pub seconds: Vec<(&'static str, f64)>,
 }
@@ -191,7 +191,7 @@ pub fn match_spectra(s1: &Spectrum, s2: &Spectrum, opts: &MatchOptions, progress
                 c12: best.c12,
                 p2p_21: best.p2p_21,
                 chosen: best.label,
-                refined: refined.iter().map(|r| (r.label.clone(), r.orientation)).collect(),
+                refined: refined.iter().map(|r| (r.label.clone(), r.orientation, r.score)).collect(),
                 seconds: Vec::new(),
             }
         }

@@ -25,7 +25,10 @@
 //!    two candidates are one basin when their maps differ by less than 20 % in Frobenius norm),
 //!    together with any other initial maps given (a descriptor solve, course 2.4), each go
 //!    through an ordinary full ZoomOut to `k_final` (course 7.2), and the refined map with the
-//!    highest orientation agreement wins. The sampled score sees mirror images; only the
+//!    highest [`oriented_fraction`] wins: the orientation agreement with degenerate image
+//!    triangles counted against the map, so that a map collapsing regions onto few vertices
+//!    (ZoomOut's bad basins on cross-subject pairs) does not win on the faces it keeps. The
+//!    earlier measurements below ranked by the orientation agreement alone. The sampled score sees mirror images; only the
 //!    refined maps tell the orientation-preserving front-back rotation of a human (front to back
 //!    and left to right, 0.74-0.84 on 39 FAUST_r pairs) from the correct map (0.86-0.91). Measured on 39
 //!    FAUST_r pairs across subjects and poses: the descriptor pipeline alone 16.3 mean error
@@ -133,6 +136,27 @@ pub fn farthest_points(vertices: &[[f64; 3]], n: usize) -> Vec<usize> {
 /// mesh 1 around it. Faces whose image is degenerate (two corners on one vertex) are left out;
 /// 0.5 when every image is degenerate.
 pub fn orientation_agreement(mesh1: &Mesh, mesh2: &Mesh, p2p_21: &[usize]) -> f64 {
+    let (agree, total) = orientation_counts(mesh1, mesh2, p2p_21);
+    if total > 0.0 {
+        agree / total
+    } else {
+        0.5
+    }
+}
+
+/// The selection score of [`select`]: the fraction of ALL faces of mesh 2 whose image is a
+/// proper triangle oriented like mesh 1 (a degenerate image counts against the map). It is
+/// the orientation agreement times the fraction of faces with a proper image, so it also
+/// penalises maps that collapse regions onto few vertices. Measured on FAUST_r 000 <- 011:
+/// the correct basin (error x100 1.79) scores 0.675 against the descriptor solve's 0.629
+/// (error 17.2), while the orientation agreement alone ranks them 0.899 against 0.909.
+pub fn oriented_fraction(mesh1: &Mesh, mesh2: &Mesh, p2p_21: &[usize]) -> f64 {
+    let (agree, _) = orientation_counts(mesh1, mesh2, p2p_21);
+    agree / mesh2.faces.len().max(1) as f64
+}
+
+/// (faces with a proper image oriented like mesh 1, faces with a proper image).
+fn orientation_counts(mesh1: &Mesh, mesh2: &Mesh, p2p_21: &[usize]) -> (f64, f64) {
     let geo1 = Geometry::new(mesh1);
     // Area-weighted vertex normals of mesh 1 (face normals are unit; weight by area).
     let mut vn = vec![[0.0f64; 3]; mesh1.vertices.len()];
@@ -163,11 +187,7 @@ pub fn orientation_agreement(mesh1: &Mesh, mesh2: &Mesh, p2p_21: &[usize]) -> f6
             agree += 1.0;
         }
     }
-    if total > 0.0 {
-        agree / total
-    } else {
-        0.5
-    }
+    (agree, total)
 }
 
 /// Rows `idx` of the first `k` columns of `phi`.
@@ -304,10 +324,12 @@ pub struct Refined {
     pub c12: Mat<f64>,
     pub p2p_21: Vec<usize>,
     pub orientation: f64,
+    /// [`oriented_fraction`] of its point map: what [`select`] ranks by.
+    pub score: f64,
 }
 
-/// Refine every initial map by a full ZoomOut to `k_final` and rank the results by orientation
-/// agreement, best first (module docs, step 4). The initial maps may have any sizes up to
+/// Refine every initial map by a full ZoomOut to `k_final` and rank the results by
+/// [`oriented_fraction`] (orientation agreement with degenerate images counted against), best first (module docs, step 4). The initial maps may have any sizes up to
 /// `k_final`; both spectra need their meshes and `k_final` eigenpairs.
 pub fn select(
     s1: &Spectrum,
@@ -340,7 +362,8 @@ pub fn select(
                 let r = crate::fmap::refine::zoomout(c0.as_ref(), s1, s2, k_final, 1, &mut |_, _| {})?;
                 let p2p_21 = r.p2p(s1, s2, false)?;
                 let orientation = orientation_agreement(mesh1, mesh2, &p2p_21);
-                Ok(Refined { label, c12: r.c12, p2p_21, orientation })
+                let score = oriented_fraction(mesh1, mesh2, &p2p_21);
+                Ok(Refined { label, c12: r.c12, p2p_21, orientation, score })
             })
             .collect();
         for r in done {
@@ -349,7 +372,7 @@ pub fn select(
         on_refined(out.len(), n);
     }
     // Stable: on a tie the earlier initial map wins.
-    out.sort_by(|a, b| b.orientation.total_cmp(&a.orientation));
+    out.sort_by(|a, b| b.score.total_cmp(&a.score));
     Ok(out)
 }
 

@@ -202,7 +202,7 @@ fn body(a: &Args) -> Result<()> {
         "search": {"m": opts.search.m, "k": opts.search.k_search, "samples": opts.search.samples},
         "n1": s1.n(), "n2": s2.n(),
         "chosen": m.chosen,
-        "refined": m.refined.iter().map(|(l, o)| serde_json::json!({"label": l, "orientation": o})).collect::<Vec<_>>(),
+        "refined": m.refined.iter().map(|(l, o, sc)| serde_json::json!({"label": l, "orientation": o, "score": sc})).collect::<Vec<_>>(),
         "seconds": seconds.iter().map(|(k, v)| serde_json::json!([k, v])).collect::<Vec<_>>(),
         "total_seconds": t0.elapsed().as_secs_f64(),
         "pipeline": pipeline(a, &opts),

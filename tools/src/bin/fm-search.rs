@@ -21,7 +21,8 @@ is oriented like shape 1 (about 0.9 for a correct map of two consistently orient
 mirror image, in between for a partial flip). Without --k-final, writes the best candidate's C12 (K, K), ready \
 for fm-zoomout. With --k-final KF, the best B distinct candidates (--basins; 0 = no search) and any --init maps (e.g. a \
 descriptor solve from fm-solve) are each refined by ZoomOut to KF and the refined map with the highest \
-orientation agreement is written (KF x KF), with its point map (--p2p-out): only refined maps tell the \
+oriented fraction (orientation agreement counted over all faces of shape 2: a degenerate image triangle counts \
+against the map) is written (KF x KF), with its point map (--p2p-out): only refined maps tell the \
 orientation-preserving front-back rotation of a body from the correct map.",
     after_help = "Examples:\n  \
 fm-search s1.npz s2.npz -o C12_30.npy\n  \
@@ -84,6 +85,8 @@ struct CandidateReport {
 struct RefinedReport {
     label: String,
     orientation: f64,
+    /// The selection score (oriented fraction), best first.
+    score: f64,
 }
 
 #[derive(serde::Serialize)]
@@ -161,7 +164,7 @@ fn body(a: &Args) -> Result<()> {
         samples: a.samples,
         seconds: t0.elapsed().as_secs_f64(),
         candidates: search.candidates.iter().map(|c| CandidateReport { signs: c.signs.clone(), orientation: c.orientation, residual: c.residual }).collect(),
-        refined: refined.iter().map(|r| RefinedReport { label: r.label.clone(), orientation: r.orientation }).collect(),
+        refined: refined.iter().map(|r| RefinedReport { label: r.label.clone(), orientation: r.orientation, score: r.score }).collect(),
     };
     Outputs::with(|o| {
         if let Some(r) = a.report.as_deref() {
