@@ -533,3 +533,206 @@ mod reduced_tests {
         }
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Shape analogies (course figure 5.4; Rustamov et al. 2013, Corman et al. 2017).
+
+/// Face areas and squared edge lengths of a mesh with connectivity `topo` (its own metric).
+pub fn mesh_metric(mesh: &Mesh, topo: &EdgeTopology) -> RecoveredMetric {
+    let squared_lengths = topo.squared_lengths(mesh);
+    let areas = face_areas_from_lengths(topo, &squared_lengths);
+    RecoveredMetric { areas, squared_lengths }
+}
+
+/// Heron's formula in the squared lengths: the face areas of a metric (0 for a face that violates
+/// the triangle inequality).
+pub fn face_areas_from_lengths(topo: &EdgeTopology, x: &[f64]) -> Vec<f64> {
+    topo.face_edges
+        .iter()
+        .map(|fe| {
+            let [p, q, w] = [x[fe[0]], x[fe[1]], x[fe[2]]];
+            (2.0 * (p * q + q * w + w * p) - (p * p + q * q + w * w)).max(0.0).sqrt() / 4.0
+        })
+        .collect()
+}
+
+type M3 = [[f64; 3]; 3];
+
+fn mul3(a: &M3, b: &M3) -> M3 {
+    let mut c = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            c[i][j] = (0..3).map(|l| a[i][l] * b[l][j]).sum();
+        }
+    }
+    c
+}
+
+/// The 3 x 3 cotangent stiffness of face `f` (rows and columns in the order of its corners) from
+/// the squared lengths `x` and the area `ar`.
+fn element_stiffness(topo: &EdgeTopology, f: usize, x: &[f64], ar: f64) -> M3 {
+    let fe = topo.face_edges[f];
+    let xs = [x[fe[0]], x[fe[1]], x[fe[2]]];
+    let mut w = [[0.0; 3]; 3];
+    for k in 0..3 {
+        // The corner k is opposite the edge (k+1, k+2).
+        let c = (xs[(k + 1) % 3] + xs[(k + 2) % 3] - xs[k]) / (4.0 * ar) / 2.0;
+        let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+        w[i][j] -= c;
+        w[j][i] -= c;
+        w[i][i] += c;
+        w[j][j] += c;
+    }
+    w
+}
+
+/// Pseudo-inverse of a symmetric 3 x 3 matrix of rank 2 whose null vector is (1, 1, 1):
+/// `W^+ = (W + J/3)^-1 - J/3`, J the matrix of ones. None when W + J/3 is singular (a degenerate
+/// face).
+fn pinv_stiffness(w: &M3) -> Option<M3> {
+    let mut a = *w;
+    for r in a.iter_mut() {
+        for v in r.iter_mut() {
+            *v += 1.0 / 3.0;
+        }
+    }
+    let det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+        + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+    if !(det.abs() > 0.0) || !det.is_finite() {
+        return None;
+    }
+    let mut inv = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            // Cofactor of (j, i).
+            let (r0, r1) = ((j + 1) % 3, (j + 2) % 3);
+            let (c0, c1) = ((i + 1) % 3, (i + 2) % 3);
+            inv[i][j] = (a[r0][c0] * a[r1][c1] - a[r0][c1] * a[r1][c0]) / det - 1.0 / 3.0;
+        }
+    }
+    Some(inv)
+}
+
+/// The metric of the analogy X, "C is to X as A is to B", in the hat basis of the shared
+/// connectivity (A, B and C have the same faces and the identity map between them).
+///
+/// The shape difference of A -> B is `D_A = M_A^-1 M_B`, `D_C = W_A^+ W_B`; X is the shape whose
+/// difference against C is the same, `M_X = M_C D_A`, `W_X = W_C D_C`. Those products are dense
+/// n x n (no mesh metric gives them exactly), so the difference is applied face by face, where
+/// the operators are 3 x 3: `M_X,f = M_C,f M_A,f^-1 M_B,f` (the Galerkin element `A_f/12 (J + I)`:
+/// the face area becomes `A_C A_B / A_A`) and `W_X,f = sym(W_C,f W_A,f^+ W_B,f)` (symmetric, rows
+/// summing to 0, off-diagonal `-cot_k / 2`). Each face's metric then follows from the same linear
+/// relations as [`recover_metric`]'s, solved face by face: `x_k = 2 A (cot_k+1 + cot_k+2)`, and an
+/// edge gets the mean of its faces' values. (Assembling `W_X` and solving the global E x E system
+/// instead amplifies the mismatch between neighbouring faces: on FAUST 000 : 003 :: 010 : X it
+/// gave half the squared lengths negative.) Exact cases: C = A gives B's metric, C = s A gives
+/// s B's (the stiffness is scale-invariant).
+pub fn analogy_metric(mesh: &Mesh, topo: &EdgeTopology, a: &RecoveredMetric, b: &RecoveredMetric, c: &RecoveredMetric) -> Result<RecoveredMetric> {
+    let (nf, ne) = (mesh.n_faces(), topo.edges.len());
+    for (name, m) in [("A", a), ("B", b), ("C", c)] {
+        if m.areas.len() != nf || m.squared_lengths.len() != ne {
+            return Err(FmError::input(format!("the metric of {name} has {} faces and {} edges, the mesh {nf} and {ne}", m.areas.len(), m.squared_lengths.len())));
+        }
+        if let Some(f) = m.areas.iter().position(|&v| !(v > 0.0) || !v.is_finite()) {
+            return Err(FmError::numeric(format!("face {f} of {name} is degenerate (area {:e})", m.areas[f])));
+        }
+    }
+    let mut sum = vec![0.0; ne];
+    let mut cnt = vec![0u32; ne];
+    let mut areas = Vec::with_capacity(nf);
+    for f in 0..nf {
+        let ax = c.areas[f] * b.areas[f] / a.areas[f];
+        let wa = element_stiffness(topo, f, &a.squared_lengths, a.areas[f]);
+        let wb = element_stiffness(topo, f, &b.squared_lengths, b.areas[f]);
+        let wc = element_stiffness(topo, f, &c.squared_lengths, c.areas[f]);
+        let wa_p = pinv_stiffness(&wa).ok_or_else(|| FmError::numeric(format!("face {f} of A has a singular stiffness")))?;
+        let wx = mul3(&mul3(&wc, &wa_p), &wb);
+        // cot_k = -2 sym(W_X)_(k+1, k+2).
+        let cot: [f64; 3] = std::array::from_fn(|k| {
+            let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+            -(wx[i][j] + wx[j][i])
+        });
+        let fe = topo.face_edges[f];
+        for k in 0..3 {
+            sum[fe[k]] += 2.0 * ax * (cot[(k + 1) % 3] + cot[(k + 2) % 3]);
+            cnt[fe[k]] += 1;
+        }
+        areas.push(ax);
+    }
+    let squared_lengths: Vec<f64> = sum.iter().zip(&cnt).map(|(s, &c)| s / c.max(1) as f64).collect();
+    if let Some(e) = squared_lengths.iter().position(|v| !v.is_finite()) {
+        return Err(FmError::numeric(format!("edge {e}: non-finite squared length in the analogy")));
+    }
+    Ok(RecoveredMetric { areas, squared_lengths })
+}
+
+#[cfg(test)]
+mod analogy_tests {
+    use super::*;
+    use crate::operators::laplacian::{cotan_stiffness, full_mass};
+    use crate::shape::Geometry;
+
+    fn warp(m: &Mesh, f: impl Fn([f64; 3]) -> [f64; 3]) -> Mesh {
+        Mesh::new(m.vertices.iter().map(|&p| f(p)).collect(), m.faces.clone())
+    }
+
+    fn max_rel(a: &[f64], b: &[f64]) -> f64 {
+        a.iter().zip(b).map(|(x, y)| ((x - y) / y).abs()).fold(0.0, f64::max)
+    }
+
+    /// C = A gives B; C = 1.7 A gives 1.7 B (squared lengths x 2.89); and the pseudo-inverse
+    /// against a direct check W W^+ W = W.
+    #[test]
+    fn analogy_exact_cases() {
+        let a = crate::shape::primitives::icosphere(2);
+        let b = warp(&a, |p| [p[0] * (1.0 + 0.3 * p[2] * p[2]), p[1] * 0.8, p[2] + 0.1 * p[0] * p[1]]);
+        let topo = EdgeTopology::new(&a).unwrap();
+        let (ma, mb) = (mesh_metric(&a, &topo), mesh_metric(&b, &topo));
+        // The hat recovery of B from its own operators, as the tool does.
+        let gb = Geometry::new(&b);
+        let rb = recover_metric(&a, &topo, &full_mass(&gb), &cotan_stiffness(&gb)).unwrap();
+        assert!(max_rel(&rb.squared_lengths, &mb.squared_lengths) < 1e-10);
+        let x = analogy_metric(&a, &topo, &ma, &rb, &ma).unwrap();
+        let e = max_rel(&x.squared_lengths, &mb.squared_lengths);
+        assert!(e < 1e-9, "C = A: {e:e}");
+        let c = a.scaled(1.7);
+        let x = analogy_metric(&a, &topo, &ma, &rb, &mesh_metric(&c, &topo)).unwrap();
+        let want: Vec<f64> = mb.squared_lengths.iter().map(|v| v * 1.7 * 1.7).collect();
+        let e = max_rel(&x.squared_lengths, &want);
+        assert!(e < 1e-9, "C = 1.7 A: {e:e}");
+        // A pseudo-inverse check on one face.
+        let wa = element_stiffness(&topo, 5, &mb.squared_lengths, mb.areas[5]);
+        let p = pinv_stiffness(&wa).unwrap();
+        let r = mul3(&mul3(&wa, &p), &wa);
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((r[i][j] - wa[i][j]).abs() < 1e-12 * (1.0 + wa[i][j].abs()));
+            }
+        }
+    }
+
+    /// An anisotropic C (stretched 1.4 along z) is not exact: the face-wise transport scales the
+    /// bump's slopes with C's stretch, "C warped the same way" (stretch after bump) keeps its
+    /// height; measured mean relative squared-length error 0.0138 against C's own 0.0295.
+    #[test]
+    fn analogy_moves_towards_the_warped_c() {
+        let a = crate::shape::primitives::icosphere(3);
+        let bump = |p: [f64; 3]| {
+            let g = 0.25 * (-((p[0] - 1.0).powi(2) + p[1] * p[1] + p[2] * p[2]) / 0.3).exp();
+            [p[0] * (1.0 + g), p[1] * (1.0 + g), p[2] * (1.0 + g)]
+        };
+        let b = warp(&a, bump);
+        let c = warp(&a, |p| [p[0], p[1], 1.4 * p[2]]);
+        let truth = warp(&a, |p| {
+            let q = bump(p);
+            [q[0], q[1], 1.4 * q[2]]
+        });
+        let topo = EdgeTopology::new(&a).unwrap();
+        let (ma, mb, mc) = (mesh_metric(&a, &topo), mesh_metric(&b, &topo), mesh_metric(&c, &topo));
+        let x = analogy_metric(&a, &topo, &ma, &mb, &mc).unwrap();
+        let xt = topo.squared_lengths(&truth);
+        let mean = |u: &[f64]| u.iter().zip(&xt).map(|(p, q)| ((p - q) / q).abs()).sum::<f64>() / xt.len() as f64;
+        let (ex, ec) = (mean(&x.squared_lengths), mean(&mc.squared_lengths));
+        assert!(ex < 0.6 * ec, "analogy {ex:.4} vs C {ec:.4}");
+    }
+}

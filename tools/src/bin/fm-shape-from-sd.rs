@@ -31,12 +31,24 @@ their faces) and --spectrum S1.npz gives shape 1's eigenbasis: squared edge leng
 row 0 of the conformal part left out) + REG mean_e ((x_e - x1_e)/x1_e)^2, by L-BFGS over vertex \
 positions from MESH1's (analytic gradient). k x k operators determine few of the E lengths: on FAUST \
 000 -> 010 the mean relative edge error goes from 0.1296 (shape 1's) to 0.1272 at k = 40; -o embeds the \
-fitted metric as in the full-information mode.",
+fitted metric as in the full-information mode.\n\n\
+Shape analogy (--analogy A.off; course figure 5.4): SD.npz = fm-shapediff --hat A B, MESH1 = C, all \
+three on the same faces (vertex i of one is vertex i of the others; for a C on other faces, remesh it \
+onto A's first, e.g. through a point map). X is the shape whose difference against C is A -> B's: \
+M_X = M_C M_A^-1 M_B and W_X = W_C W_A^+ W_B, applied face by face (3 x 3 element operators: the \
+face areas become A_C A_B / A_A, the element stiffness sym(W_C,f W_A,f^+ W_B,f); the global \
+products are dense), then X's squared lengths from the same cotangent relations solved face by \
+face (x_k = 2 A (cot_k+1 + cot_k+2), the mean of an edge's two faces) and, with -o, its embedding \
+from C's positions (or --init's). C = A gives B exactly, C = s A gives s B. The operators are \
+intrinsic: a change of pose between A and B is not in the metric; start the embedding from B \
+(--init B.off) to carry it.",
     after_help = "Examples:\n  \
 fm-shapediff --hat a.off b.off -o sd.npz\n  \
 fm-shape-from-sd a.off sd.npz --lengths-out lengths.npz -o b_rec.off\n  \
 fm-shapediff s1.npz s2.npz --p2p id.npy --type semican -k 40 -o sd40.npz\n  \
-fm-shape-from-sd a.off sd40.npz --spectrum s1.npz --lengths-out lengths.npz\n\n\
+fm-shape-from-sd a.off sd40.npz --spectrum s1.npz --lengths-out lengths.npz\n  \
+fm-shapediff --hat a.off b.off -o - | fm-shape-from-sd c.off - --analogy a.off -o x.off   (C is to X as A is to B)\n  \
+fm-shape-from-sd c.off sd.npz --analogy a.off --init b.off -o x.off   (embedding started from B: carries B's pose)\n\n\
 Outputs: L.npz with `edges` (E, 2) int64 (each undirected edge once, i < j, sorted), `lengths` (E,) \
 f8 edge lengths, `squared_lengths` (E,) f8, `areas` (m,) f8 face areas; OUT: the embedding (OFF, \
 OBJ or PLY from the extension) with MESH1's faces."
@@ -67,6 +79,15 @@ struct Args {
     /// reg * mean_e ((x_e - x1_e) / x1_e)^2 (x: squared lengths).
     #[arg(long, default_value_t = 1.0, value_name = "REG")]
     fit_reg: f64,
+    /// Shape analogy (course figure 5.4): MESH1 is C and SD.npz the full-information difference
+    /// of A -> B (fm-shapediff --hat A B); the metric of X ("C is to X as A is to B") is recovered
+    /// and, with -o, embedded. A, B and C must share their faces (identity map).
+    #[arg(long, value_name = "A.off", conflicts_with = "spectrum")]
+    analogy: Option<String>,
+    /// Start the embedding from this mesh's positions instead of MESH1's (same vertex count and
+    /// faces), e.g. B for an analogy whose difference includes a change of pose.
+    #[arg(long, value_name = "MESH")]
+    init: Option<String>,
     /// L-BFGS iterations of the embedding.
     #[arg(long, default_value_t = 5000, value_name = "N")]
     iters: usize,
@@ -93,13 +114,30 @@ fn full_information(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: V
     if faces != mesh.faces {
         return Err(FmError::input(format!("{}: its faces differ from those of {} (the same connectivity is needed)", display_name(&a.sd), display_name(&a.mesh1))));
     }
-    sfo::recover_metric(mesh, topo, &m2, &w2)
+    let Some(ap) = &a.analogy else {
+        return sfo::recover_metric(mesh, topo, &m2, &w2);
+    };
+    // Analogy: SD.npz is A -> B on A's faces; MESH1 is C.
+    let ma = read_mesh(ap)?;
+    if ma.n_vertices() != mesh.n_vertices() || ma.faces != mesh.faces {
+        return Err(FmError::input(format!(
+            "{}: its faces differ from those of {} (the analogy in the hat basis needs A and C to share their connectivity; remesh C onto A's faces with a map first)",
+            display_name(&a.mesh1),
+            display_name(ap)
+        )));
+    }
+    let rb = sfo::recover_metric(mesh, topo, &m2, &w2).map_err(|e| e.context(display_name(&a.sd)))?;
+    let (ra, rc) = (sfo::mesh_metric(&ma, topo), sfo::mesh_metric(mesh, topo));
+    sfo::analogy_metric(mesh, topo, &ra, &rb, &rc)
 }
 
 /// Reduced basis (Boscaini et al. 2015): the lengths fitted to the k x k operators.
 fn reduced(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: Vec<u8>) -> Result<sfo::RecoveredMetric> {
     let sdn = display_name(&a.sd).to_string();
     let Some(sp) = &a.spectrum else {
+        if a.analogy.is_some() {
+            return Err(FmError::input(format!("{sdn}: no 'hat' flag: --analogy needs a full-information SD (fm-shapediff --hat A B)")));
+        }
         return Err(FmError::input(format!("{sdn}: no 'hat' flag: reduced-basis operators need --spectrum S1.npz (or write a full-information SD with fm-shapediff --hat)")));
     };
     let mut z = fmcore::io::npy::NpzIn::from_bytes(bytes).map_err(|e| e.context(&sdn))?;
@@ -134,14 +172,7 @@ fn reduced(a: &Args, mesh: &fmcore::Mesh, topo: &EdgeTopology, bytes: Vec<u8>) -
     if !a.common.quiet {
         eprintln!("{TOOL}: reduced basis k = {k}: energy {:.3e} -> {:.3e} after {} iterations ({:.2} s)", r.energy0, r.energy, r.iterations, t.elapsed().as_secs_f64());
     }
-    let areas = topo
-        .face_edges
-        .iter()
-        .map(|fe| {
-            let [p, q, w] = [r.squared_lengths[fe[0]], r.squared_lengths[fe[1]], r.squared_lengths[fe[2]]];
-            (2.0 * (p * q + q * w + w * p) - (p * p + q * q + w * w)).max(0.0).sqrt() / 4.0
-        })
-        .collect();
+    let areas = sfo::face_areas_from_lengths(topo, &r.squared_lengths);
     Ok(sfo::RecoveredMetric { areas, squared_lengths: r.squared_lengths })
 }
 
@@ -154,6 +185,16 @@ fn body(a: &Args) -> Result<()> {
     let sd_bytes = read_bytes(&a.sd)?;
     let t0 = std::time::Instant::now();
     let topo = EdgeTopology::new(&mesh)?;
+    let start = match &a.init {
+        Some(p) => {
+            let m = read_mesh(p)?;
+            if m.n_vertices() != mesh.n_vertices() || m.faces != mesh.faces {
+                return Err(FmError::input(format!("{}: its faces differ from those of {} (--init needs the same connectivity)", display_name(p), display_name(&a.mesh1))));
+            }
+            m
+        }
+        None => mesh.clone(),
+    };
     let is_hat = fmcore::io::npy::NpzIn::from_bytes(sd_bytes.clone()).map(|z| z.has("hat")).unwrap_or(true);
     let r = if is_hat {
         if a.spectrum.is_some() {
@@ -167,7 +208,7 @@ fn body(a: &Args) -> Result<()> {
     let emb = match &a.output {
         Some(_) => {
             let t1 = std::time::Instant::now();
-            let e = sfo::embed(&mesh, &topo, &r.squared_lengths, a.iters)?;
+            let e = sfo::embed(&start, &topo, &r.squared_lengths, a.iters)?;
             if !a.common.quiet {
                 eprintln!("{TOOL}: metric in {t_lin:.2} s; embedding: energy {:.3e} after {} iterations ({:.2} s)", e.energy, e.iterations, t1.elapsed().as_secs_f64());
             }
