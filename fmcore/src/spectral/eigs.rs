@@ -671,19 +671,12 @@ struct Ops<'a> {
 }
 
 /// Apply the shift-inverted operator in place: T X = D A^-1 D X (diagonal M) or A^-1 M X.
-/// The columns are solved in two halves in parallel (each column's solve is independent, and the
-/// split depends on the block size only, so the result does not depend on the thread count).
+/// The block is solved in one interleaved sweep over the factor
+/// ([`SparseCholesky::solve_interleaved`]): measured at 110k vertices (loaded machine), 5.4-6.3
+/// ms per column against 11.5-13.9 ms for faer's solve in two parallel halves of 4 columns.
 fn apply_op(ops: &Ops, x: &mut Mat<f64>) {
     let (chol, m) = (ops.chol, ops.m);
-    let solve = |y: MatMut<'_, f64>| {
-        let half = y.ncols() / 2;
-        if half == 0 {
-            chol.solve_in_place_par(y, Par::Seq);
-            return;
-        }
-        let (left, right) = y.split_at_col_mut(half);
-        rayon::join(|| chol.solve_in_place_par(left, Par::Seq), || chol.solve_in_place_par(right, Par::Seq));
-    };
+    let solve = |y: MatMut<'_, f64>| chol.solve_interleaved(y);
     match ops.d {
         Some(d) => {
             for j in 0..x.ncols() {
