@@ -78,6 +78,10 @@ pub struct EigsOptions {
     /// Hierarchical method: stop coarsening at this many vertices (0 = as coarse as the
     /// subspace allows).
     pub coarse_size: usize,
+    /// Krylov: solve the blocks with [`SparseCholesky::solve_interleaved`] (default) rather
+    /// than faer's solve (the two agree to rounding; the hierarchical method's coarsest solve
+    /// keeps faer's, see `subspace.rs`).
+    pub interleaved_solve: bool,
 }
 
 /// Which eigensolver runs on problems too large for the dense path.
@@ -90,6 +94,10 @@ pub enum Method {
     /// By size: see [`Method::resolve`].
     Auto,
 }
+
+/// The interleaved solve is used from this many vertices on: below, faer's solve keeps the
+/// outputs of tests/golden (FAUST 6890, C12 to 1e-12; the interleaved solve moved it by 2e-12).
+pub const INTERLEAVED_MIN_VERTICES: usize = 20_000;
 
 /// `auto` uses the hierarchical method from this many vertices on (measured, docs/eigs.md).
 pub const AUTO_HIERARCHICAL_MIN_VERTICES: usize = usize::MAX;
@@ -131,6 +139,7 @@ impl EigsOptions {
             method: Method::Auto,
             extra: 0,
             coarse_size: 0,
+            interleaved_solve: true,
         }
     }
 }
@@ -546,7 +555,15 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
     } else {
         opts.block
     };
-    let mut mmax = if opts.max_basis == 0 { (2 * k).max(k + 4 * b) } else { opts.max_basis.max(k + 2 * b) };
+    // Basis cap: 2k. Measured (bench/results/2026-12-21-eigs-interleaved.md): at k = 100 a cap
+    // of 250 takes 392 solves and 2 restarts against 440 and 5 (0.86x at 110k), but it moves
+    // the eigenvectors at the tolerance level and tests/golden (C12 to 1e-12) would need new
+    // reference outputs, so it is not the default yet.
+    let mut mmax = if opts.max_basis == 0 {
+        (2 * k).max(k + 4 * b)
+    } else {
+        opts.max_basis.max(k + 2 * b)
+    };
     stats.block = b;
 
     let (evals, evecs_a) = if na <= (3 * k).max(200) || mmax + 2 * b > na {
@@ -587,7 +604,7 @@ pub fn eigs(w_full: &SparseColMat<usize, f64>, mass: &Mass, opts: &EigsOptions, 
                     Some(_) => Metric::Identity,
                     None => Metric::Sparse(&m_sparse),
                 };
-                let ops = Ops { chol: &chol, d: d.as_deref(), m: &m_sparse, metric: &metric };
+                let ops = Ops { chol: &chol, d: d.as_deref(), m: &m_sparse, metric: &metric, interleaved: opts.interleaved_solve && na >= INTERLEAVED_MIN_VERTICES };
                 let (theta, mut x) = krylov_schur(&ops, k, b, mmax, opts, &mut stats, progress)?;
                 if let Some(d) = &d {
                     for j in 0..k {
@@ -668,6 +685,7 @@ struct Ops<'a> {
     d: Option<&'a [f64]>,
     m: &'a SparseColMat<usize, f64>,
     metric: &'a Metric<'a>,
+    interleaved: bool,
 }
 
 /// Apply the shift-inverted operator in place: T X = D A^-1 D X (diagonal M) or A^-1 M X.
@@ -676,7 +694,13 @@ struct Ops<'a> {
 /// ms per column against 11.5-13.9 ms for faer's solve in two parallel halves of 4 columns.
 fn apply_op(ops: &Ops, x: &mut Mat<f64>) {
     let (chol, m) = (ops.chol, ops.m);
-    let solve = |y: MatMut<'_, f64>| chol.solve_interleaved(y);
+    let solve = |y: MatMut<'_, f64>| {
+        if ops.interleaved {
+            chol.solve_interleaved(y)
+        } else {
+            chol.solve_in_place_par(y, Par::Seq)
+        }
+    };
     match ops.d {
         Some(d) => {
             for j in 0..x.ncols() {

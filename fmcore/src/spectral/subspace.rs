@@ -293,7 +293,17 @@ pub(crate) fn hierarchical(
     let tc = Instant::now();
     let coarsest = levels.last().unwrap();
     progress(&format!("coarsest level: {} vertices, {q} eigenpairs", coarsest.w.nrows()));
-    let copts = EigsOptions { k: q, tol: 1e-10, shift: Some(shift), method: Method::Krylov, check: false, ..opts.clone() };
+    // faer's solve here: with the interleaved one (equal to rounding) the finest level of two
+    // spheres plus an isolated vertex (tests/eigs_hierarchical.rs) stalled at 3 of 8 pairs.
+    let copts = EigsOptions {
+        k: q,
+        tol: 1e-10,
+        shift: Some(shift),
+        method: Method::Krylov,
+        check: false,
+        interleaved_solve: false,
+        ..opts.clone()
+    };
     let ce = eigs(&coarsest.w, &Mass::Full(coarsest.m.clone()), &copts, &mut |_| {})?;
     stats.solves_coarse = ce.stats.solves;
     let mut x = ce.evecs;
