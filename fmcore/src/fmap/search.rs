@@ -27,8 +27,11 @@
 //!    through an ordinary full ZoomOut to `k_final` (course 7.2), and the refined map with the
 //!    highest [`oriented_fraction`] wins: the orientation agreement with degenerate image
 //!    triangles counted against the map, so that a map collapsing regions onto few vertices
-//!    (ZoomOut's bad basins on cross-subject pairs) does not win on the faces it keeps. The
-//!    earlier measurements below ranked by the orientation agreement alone. The sampled score sees mirror images; only the
+//!    (ZoomOut's bad basins on cross-subject pairs) does not win on the faces it keeps. In
+//!    fm-match on every 5th FAUST_r pair (38): mean error x100 8.71 -> 7.96, median 2.57 ->
+//!    2.30, pairs above 10: 11 -> 10 (000 <- 011 17.2 -> 1.8, 004 <- 010 57.8 -> 17.0, but
+//!    003 <- 010 14.7 -> 53.1). The earlier measurements below ranked by the orientation
+//!    agreement alone. The sampled score sees mirror images; only the
 //!    refined maps tell the orientation-preserving front-back rotation of a human (front to back
 //!    and left to right, 0.74-0.84 on 39 FAUST_r pairs) from the correct map (0.86-0.91). Measured on 39
 //!    FAUST_r pairs across subjects and poses: the descriptor pipeline alone 16.3 mean error
