@@ -46,7 +46,8 @@ fn flipped_pair_comes_out_unflipped() {
     assert!(plain > 10.0, "the plain pipeline no longer flips {a} <- {b} ({plain:.2}): bundle another pair");
     assert!(matched < 3.0, "fm-match on {a} <- {b}: {matched:.2}");
     let r: serde_json::Value = serde_json::from_slice(&d.read("r.json")).unwrap();
-    assert_eq!(r["refined"].as_array().unwrap().len(), 2, "{r}");
+    // The first stage's best, the second stage's best and the solve.
+    assert_eq!(r["refined"].as_array().unwrap().len(), 3, "{r}");
     assert_ne!(r["chosen"], "solve", "the solve's map is the flipped one: {r}");
 }
 

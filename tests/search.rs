@@ -125,6 +125,34 @@ fn faust_r_pairs_where_one_initialisation_fails() {
     assert!(both < 3.0, "fm-search --init on 000 <- 004: {both:.2}");
 }
 
+/// The second stage of the sign search (fm-search --extend, on in fm-match) on two pairs
+/// whose first stage refines at best into maps mirrored at the scale of the limbs (error x100
+/// 8-9, orientation agreement about 0.1), so that the selection kept the descriptor solve's
+/// map: 17.0 and 26.2 before the second stage. Ground truth: the dataset's .vts.
+#[test]
+fn second_stage_repairs_limb_mirrored_pairs() {
+    let dir = common::shared_data("faust_r_5k");
+    if !dir.join("tr_reg_018.off").exists() {
+        eprintln!("skipped: {} not found (FAUST_r)", dir.display());
+        return;
+    }
+    let d = tmpdir("extend");
+    let off = |s: &str| dir.join(format!("{s}.off")).display().to_string();
+    let vts = |s: &str| dir.join("corres").join(format!("{s}.vts")).display().to_string();
+    for (a, b) in [("tr_reg_004", "tr_reg_010"), ("tr_reg_001", "tr_reg_018")] {
+        let out = d.p(&format!("{a}_{b}.npy"));
+        let rep = d.p(&format!("{a}_{b}.json"));
+        run_ok(env!("CARGO_BIN_EXE_fm-match"), [&off(a), &off(b), "-o", &out, "--report", &rep, "-q"]);
+        let e = mean_error(&run_ok(EVAL, [&off(a), &out, "--gt", &vts(a), &vts(b), "-q"]));
+        let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&rep).unwrap()).unwrap();
+        eprintln!("{a} <- {b}: fm-match {e:.2} (x100), chosen {}", r["chosen"]);
+        assert!(e < 3.0, "fm-match on {a} <- {b}: {e:.2}");
+        // The winner is an extended sign pattern (11 signs: the first stage has 6).
+        let chosen = r["chosen"].as_str().unwrap();
+        assert_eq!(chosen.trim_start_matches("signs ").len(), 11, "{a} <- {b}: chosen {chosen}");
+    }
+}
+
 #[test]
 fn bad_input() {
     let d = tmpdir("bad");

@@ -25,7 +25,7 @@
 use crate::error::{FmError, Result};
 use crate::fmap::energy::{TermOptions, Weights};
 use crate::fmap::refine;
-use crate::fmap::search::{self, SearchOptions};
+use crate::fmap::search::{self, ExtendOptions, SearchOptions};
 use crate::fmap::solve::{self as fs, ShapeData, SolveOptions};
 use crate::spectral::descriptors::{self as ds, Kind, Params};
 use crate::Spectrum;
@@ -75,6 +75,8 @@ pub struct MatchOptions {
     pub w_orient: f64,
     /// The sign search of the isometric preset.
     pub search: SearchOptions,
+    /// Its second stage (fm-search --extend; not used with `extrinsic`).
+    pub extend: ExtendOptions,
     /// Weight of the extrinsic ZoomOut stage of the isometric preset (0 = none, the default),
     /// its start and end sizes. Measured (w = 10, against plain ZoomOut from the same map), mean
     /// error x100 on cross-subject FAUST_r pairs: 10.04 -> 4.47, 17.21 -> 3.70, 8.98 -> 2.41,
@@ -94,6 +96,7 @@ impl Default for MatchOptions {
             k_final: 100,
             w_orient: 1.0,
             search: SearchOptions::default(),
+            extend: ExtendOptions::default(),
             extrinsic: 0.0,
             extrinsic_from: 20,
             extrinsic_to: 60,
@@ -171,6 +174,11 @@ pub fn match_spectra(s1: &Spectrum, s2: &Spectrum, opts: &MatchOptions, progress
             progress("refining");
             let mut inits: Vec<(String, Mat<f64>)> =
                 search::distinct(&found.candidates, 1).into_iter().map(|c| (search::signs_label(&c.signs), c.c12.clone())).collect();
+            if opts.extrinsic == 0.0 {
+                if let Some(c) = search::extend_signs(s1, s2, &opts.search, &opts.extend, &found)?.first() {
+                    inits.push((search::signs_label(&c.signs), c.c12.clone()));
+                }
+            }
             inits.push(("solve".into(), sol.c));
             if opts.extrinsic > 0.0 {
                 progress("extrinsic refinement");

@@ -300,6 +300,73 @@ pub fn sign_search(s1: &Spectrum, s2: &Spectrum, opts: &SearchOptions, on_candid
     Ok(Search { candidates })
 }
 
+/// Parameters of [`extend_signs`].
+#[derive(Debug, Clone, Copy)]
+pub struct ExtendOptions {
+    /// Eigenfunctions after the first `m` whose signs are searched: `2^m2` candidates per base.
+    pub m2: usize,
+    /// Bases: the distinct first-stage candidates with the lowest sampled residual.
+    pub bases: usize,
+}
+
+impl Default for ExtendOptions {
+    fn default() -> Self {
+        ExtendOptions { m2: 5, bases: 2 }
+    }
+}
+
+/// Second stage of the sign search, for maps right at the scale of the body but mirrored at a
+/// finer one (each limb reflected about its own axis): their triangles flip, so the first
+/// stage's orientation ranks them low, but their intrinsic residual is as low as the correct
+/// map's. Take the `bases` distinct first-stage candidates with the lowest residual, extend each
+/// sign pattern by every pattern of the next `m2` eigenfunctions (`C0 = diag(s)` of size
+/// `m + m2`), refine each by the same sampled ZoomOut and rank all by [`oriented_fraction`] of
+/// its point map, best first (`orientation` holds that fraction here).
+///
+/// Measured (full ZoomOut from each extended pattern, FAUST_r 004 <- 010): the first stage's
+/// lowest-residual basin `+++-++` refines to error x100 9.1; its extension `+++-++-+-++` to
+/// 1.85, ranked first by oriented fraction (0.656 against 0.565 for the next).
+pub fn extend_signs(s1: &Spectrum, s2: &Spectrum, opts: &SearchOptions, ext: &ExtendOptions, first: &Search) -> Result<Vec<Candidate>> {
+    let (mesh1, mesh2) = match (&s1.mesh, &s2.mesh) {
+        (Some(a), Some(b)) => (a, b),
+        _ => return Err(FmError::input("the sign search scores orientation and needs both meshes: use fm-eigs spectra of triangle meshes")),
+    };
+    let m_all = opts.m + ext.m2;
+    if ext.m2 == 0 || ext.bases == 0 {
+        return Ok(Vec::new());
+    }
+    if ext.m2 > 8 || m_all > opts.k_search {
+        return Err(FmError::usage(format!("the extended search needs 1..8 more eigenfunctions and m + m2 <= {}, not m2 = {}", opts.k_search, ext.m2)));
+    }
+    let mut by_residual: Vec<Candidate> = first.candidates.clone();
+    by_residual.sort_by(|a, b| a.residual.total_cmp(&b.residual));
+    let bases: Vec<Vec<i8>> = distinct(&by_residual, ext.bases).into_iter().map(|c| c.signs.clone()).collect();
+    let i1 = farthest_points(&mesh1.vertices, opts.samples);
+    let i2 = farthest_points(&mesh2.vertices, opts.samples);
+    let phi1s = rows(s1.evecs.as_ref(), &i1, opts.k_search);
+    let phi2s = rows(s2.evecs.as_ref(), &i2, opts.k_search);
+    let phi1 = s1.evecs.as_ref().subcols(0, opts.k_search);
+    let phi2 = s2.evecs.as_ref().subcols(0, opts.k_search);
+    let jobs: Vec<Vec<i8>> = bases
+        .iter()
+        .flat_map(|b| (0..1usize << ext.m2).map(move |code| b.iter().copied().chain((0..ext.m2).map(|i| if (code >> i) & 1 == 1 { -1 } else { 1 })).collect()))
+        .collect();
+    // Independent candidates, collected in job order: the same result with any thread count.
+    let mut out: Vec<Candidate> = jobs
+        .par_iter()
+        .map(|signs| {
+            let c0 = Mat::from_fn(m_all, m_all, |i, j| if i == j { signs[i] as f64 } else { 0.0 });
+            let (c, residual) = sampled_zoomout(c0, phi1s.as_ref(), phi2s.as_ref(), opts.k_search);
+            let p = nn_21(c.as_ref(), phi1, phi2);
+            let orientation = oriented_fraction(mesh1, mesh2, &p);
+            Candidate { signs: signs.clone(), c12: c, orientation, residual }
+        })
+        .collect();
+    // Stable: on a tie the earlier job wins.
+    out.sort_by(|a, b| b.orientation.total_cmp(&a.orientation));
+    Ok(out)
+}
+
 /// Keep the first candidate of each basin (two are one basin when their maps differ by less
 /// than 20 % in Frobenius norm), at most `n`, in ranking order.
 pub fn distinct(candidates: &[Candidate], n: usize) -> Vec<&Candidate> {

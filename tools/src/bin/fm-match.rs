@@ -139,10 +139,12 @@ fn pipeline(a: &Args, o: &MatchOptions) -> Vec<String> {
             ));
         }
         Preset::Isometric => v.push(format!(
-            "fm-search {n1}.spec.npz {n2}.spec.npz -m {} -k {} --samples {} --init C12_{ks}.npy --k-final {k} -o {} --p2p-out {}",
+            "fm-search {n1}.spec.npz {n2}.spec.npz -m {} -k {} --samples {} --extend {} --extend-bases {} --init C12_{ks}.npy --k-final {k} -o {} --p2p-out {}",
             o.search.m,
             o.search.k_search,
             o.search.samples,
+            o.extend.m2,
+            o.extend.bases,
             q(c12),
             q(out)
         )),

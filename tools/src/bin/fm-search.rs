@@ -4,7 +4,7 @@
 
 use clap::Parser;
 use fmcore::error::{FmError, Result};
-use fmcore::fmap::search::{distinct, select, sign_search, signs_label, SearchOptions};
+use fmcore::fmap::search::{distinct, extend_signs, select, sign_search, signs_label, ExtendOptions, SearchOptions};
 use fmtools::{check_report_stdout, read_fmap_for, read_spectrum, CommonArgs, Outputs, Progress};
 
 const TOOL: &str = "fm-search";
@@ -53,6 +53,15 @@ struct Args {
     /// Distinct candidates refined with --k-final.
     #[arg(long, default_value_t = 1, value_name = "B")]
     basins: usize,
+    /// Second stage (with --k-final): extend the sign patterns of the --extend-bases
+    /// lowest-residual candidates by every pattern of the next M2 eigenfunctions, and refine the
+    /// best of those by oriented fraction too (repairs maps mirrored at the scale of the limbs;
+    /// fm-match uses 5). 0 = no second stage.
+    #[arg(long, default_value_t = 0, value_name = "M2")]
+    extend: usize,
+    /// Bases of the second stage.
+    #[arg(long, default_value_t = 2, value_name = "B")]
+    extend_bases: usize,
     /// Another initial map C12 (k2, k1) .npy to refine and score with the candidates (needs
     /// --k-final); may be repeated.
     #[arg(long, value_name = "C0")]
@@ -112,6 +121,9 @@ fn body(a: &Args) -> Result<()> {
     if a.k_final.is_none() && (!a.init.is_empty() || a.p2p_out.is_some()) {
         return Err(FmError::usage("--init and --p2p-out need --k-final (the size the maps are refined to)"));
     }
+    if a.extend > 0 && (a.k_final.is_none() || a.basins == 0) {
+        return Err(FmError::usage("--extend needs --k-final and the search (--basins > 0)"));
+    }
     if a.basins == 0 && a.init.is_empty() {
         return Err(FmError::usage("--basins 0 without --init leaves nothing to refine"));
     }
@@ -147,6 +159,10 @@ fn body(a: &Args) -> Result<()> {
             }
         }
         let mut inits: Vec<(String, faer::Mat<f64>)> = distinct(&search.candidates, a.basins).into_iter().map(|c| (signs_label(&c.signs), c.c12.clone())).collect();
+        let ext = ExtendOptions { m2: a.extend, bases: a.extend_bases };
+        if let Some(c) = extend_signs(&s1, &s2, &opts, &ext, &search)?.first() {
+            inits.push((signs_label(&c.signs), c.c12.clone()));
+        }
         for p in &a.init {
             let c = read_fmap_for(p, &s1, &s2)?;
             if c.nrows().max(c.ncols()) > kf {
