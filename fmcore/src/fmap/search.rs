@@ -41,6 +41,15 @@
 //!    correct basin. Not for non-isometric pairs: on TOSCA gorilla vs man (35 pairs) the
 //!    selection raised the mean error from 35.0 to 40.3 (better on 6 pairs).
 //!
+//! 5. [`extend_signs`] (fm-search `--extend M2`, on in fm-match): a second stage for maps
+//!    right at the scale of the body but mirrored at a finer one. On cross-subject FAUST_r
+//!    pairs every first-stage pattern can refine into such a map (error x100 8-9, orientation
+//!    agreement about 0.1, as little intrinsic distortion as the correct map): ZoomOut from the
+//!    ground-truth map reaches the correct basin only from size 15 on (001 <- 018: from the
+//!    ground truth at 12, 8.35; at 15, 1.82). The second stage extends the lowest-residual
+//!    first-stage patterns by every sign pattern of the next `m2` eigenfunctions, and the best
+//!    by oriented fraction joins the refined maps of step 4.
+//!
 //! Cost: `2^(m-1)` sampled ZoomOuts, O(s^2 k) each per step, one n2 x n1 nearest-neighbour
 //! search in `k_search` dimensions per candidate for its score, and one full ZoomOut per
 //! selected basin; no dense n x n matrix.

@@ -19,9 +19,9 @@ const TOOL: &str = "fm-match";
     long_about = "Laplacians (cotan, lumped mass) and K eigenpairs of both meshes, WKS descriptors, the \
 descriptor solve at size K/2 with the orientation term, then the refinement of the preset to K and the \
 point map p2p_21 (for each vertex of MESH2, a vertex of MESH1).\n\n\
-Presets: isometric (default): flip-robust refinement, as fm-search --init: the solve's map and the best \
-sign-search candidate are both refined by ZoomOut and the one whose point map preserves orientation best \
-is kept (both meshes must be consistently oriented); nonisometric: plain ZoomOut from the solve \
+Presets: isometric (default): flip-robust refinement, as fm-search --extend 5 --init: the solve's map, the best \
+sign-search candidate and the best of its second stage (signs of eigenfunctions 6..10) are refined by ZoomOut \
+and the one whose point map has the most faces mapped to properly oriented triangles is kept (both meshes must be consistently oriented); nonisometric: plain ZoomOut from the solve \
 (the orientation selection measured worse on TOSCA gorilla vs man).\n\n\
 The separate tools stay the way to inspect or change a stage: --print-pipeline prints the equivalent \
 commands (their p2p_21 is the same file, byte for byte) and exits.\n\n\
