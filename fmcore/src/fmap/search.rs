@@ -202,6 +202,13 @@ fn orientation_counts(mesh1: &Mesh, mesh2: &Mesh, p2p_21: &[usize]) -> (f64, f64
     (agree, total)
 }
 
+/// The first `k_search` eigenfunctions of both shapes on their `samples` farthest points.
+fn sampled_bases(s1: &Spectrum, s2: &Spectrum, mesh1: &Mesh, mesh2: &Mesh, opts: &SearchOptions) -> (Mat<f64>, Mat<f64>) {
+    let i1 = farthest_points(&mesh1.vertices, opts.samples);
+    let i2 = farthest_points(&mesh2.vertices, opts.samples);
+    (rows(s1.evecs.as_ref(), &i1, opts.k_search), rows(s2.evecs.as_ref(), &i2, opts.k_search))
+}
+
 /// Rows `idx` of the first `k` columns of `phi`.
 fn rows(phi: MatRef<'_, f64>, idx: &[usize], k: usize) -> Mat<f64> {
     Mat::from_fn(idx.len(), k, |i, j| phi[(idx[i], j)])
@@ -275,10 +282,7 @@ pub fn sign_search(s1: &Spectrum, s2: &Spectrum, opts: &SearchOptions, on_candid
     if opts.samples < opts.k_search {
         return Err(FmError::usage(format!("{} samples cannot determine a map of size {}", opts.samples, opts.k_search)));
     }
-    let i1 = farthest_points(&mesh1.vertices, opts.samples);
-    let i2 = farthest_points(&mesh2.vertices, opts.samples);
-    let phi1s = rows(s1.evecs.as_ref(), &i1, opts.k_search);
-    let phi2s = rows(s2.evecs.as_ref(), &i2, opts.k_search);
+    let (phi1s, phi2s) = sampled_bases(s1, s2, mesh1, mesh2, opts);
     let phi1 = s1.evecs.as_ref().subcols(0, opts.k_search);
     let phi2 = s2.evecs.as_ref().subcols(0, opts.k_search);
     let n_cand = 1usize << (opts.m - 1);
@@ -350,10 +354,7 @@ pub fn extend_signs(s1: &Spectrum, s2: &Spectrum, opts: &SearchOptions, ext: &Ex
     let mut by_residual: Vec<Candidate> = first.candidates.clone();
     by_residual.sort_by(|a, b| a.residual.total_cmp(&b.residual));
     let bases: Vec<Vec<i8>> = distinct(&by_residual, ext.bases).into_iter().map(|c| c.signs.clone()).collect();
-    let i1 = farthest_points(&mesh1.vertices, opts.samples);
-    let i2 = farthest_points(&mesh2.vertices, opts.samples);
-    let phi1s = rows(s1.evecs.as_ref(), &i1, opts.k_search);
-    let phi2s = rows(s2.evecs.as_ref(), &i2, opts.k_search);
+    let (phi1s, phi2s) = sampled_bases(s1, s2, mesh1, mesh2, opts);
     let phi1 = s1.evecs.as_ref().subcols(0, opts.k_search);
     let phi2 = s2.evecs.as_ref().subcols(0, opts.k_search);
     let jobs: Vec<Vec<i8>> = bases
