@@ -11,25 +11,14 @@
 
 mod common;
 
-use common::{assert_one_line_error, load_mesh, run_code, shared_data, tmpdir, tool_name, write_mesh_off};
+use common::{load_mesh, shared_data, tmpdir, write_mesh_off};
 use fmcore::Mesh;
 use std::path::Path;
 
 const SFO: &str = env!("CARGO_BIN_EXE_fm-shape-from-sd");
 const SD: &str = env!("CARGO_BIN_EXE_fm-shapediff");
 
-fn ok(bin: &str, args: &[&str]) -> String {
-    let (code, _, err) = run_code(bin, args);
-    assert_eq!(code, 0, "{} {args:?} failed: {err}", tool_name(bin));
-    err
-}
-
-fn fails(bin: &str, args: &[&str]) -> String {
-    let (code, _, err) = run_code(bin, args);
-    assert_eq!(code, 1, "{} {args:?} should fail: {err}", tool_name(bin));
-    assert_one_line_error(&err, &tool_name(bin));
-    err
-}
+use common::{fails_one_line as fails, ok_stderr as ok};
 
 /// The bump: a radial factor 1 + 0.3 exp(-angle(p, (1, 0, 0))^2 / 0.35^2) on the unit sphere's
 /// directions.

@@ -23,11 +23,7 @@ const EIGS: &str = env!("CARGO_BIN_EXE_fm-eigs");
 const DESCR: &str = env!("CARGO_BIN_EXE_fm-descriptors");
 const P2P: &str = env!("CARGO_BIN_EXE_fm-p2p");
 
-fn ok(bin: &str, args: &[&str]) -> String {
-    let (code, _, err) = run_code(bin, args);
-    assert_eq!(code, 0, "{} {args:?} failed: {err}", tool_name(bin));
-    err
-}
+use common::ok_stderr as ok;
 
 fn fails(bin: &str, args: &[&str], code: i32) -> String {
     let (c, _, err) = run_code(bin, args);

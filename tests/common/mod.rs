@@ -187,6 +187,21 @@ where
 }
 
 /// The tool's name (`fm-laplace`) from the path of its binary.
+/// Run a tool that must succeed (exit 0); its stderr.
+pub fn ok_stderr(bin: &str, args: &[&str]) -> String {
+    let (code, _, err) = run_code(bin, args);
+    assert_eq!(code, 0, "{} {args:?} failed: {err}", tool_name(bin));
+    err
+}
+
+/// Run a tool that must fail with exit code 1 and a one-line error; that error.
+pub fn fails_one_line(bin: &str, args: &[&str]) -> String {
+    let (code, _, err) = run_code(bin, args);
+    assert_eq!(code, 1, "{} {args:?} should fail: {err}", tool_name(bin));
+    assert_one_line_error(&err, &tool_name(bin));
+    err
+}
+
 pub fn tool_name(bin: &str) -> String {
     Path::new(bin).file_name().unwrap().to_string_lossy().into_owned()
 }
